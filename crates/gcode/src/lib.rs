@@ -1,0 +1,1 @@
+//! gcode (under construction).

@@ -1,0 +1,1 @@
+//! nav-env (under construction).

@@ -1,0 +1,1 @@
+//! rod-sim (under construction).

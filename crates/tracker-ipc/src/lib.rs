@@ -1,0 +1,1 @@
+//! tracker-ipc (under construction).

@@ -1,0 +1,1 @@
+//! tsm (under construction).

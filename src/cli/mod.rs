@@ -1,0 +1,7 @@
+//! Subcommand groups of the `hmmarl` binary, one module each.
+
+pub mod policy;
+pub mod robot;
+pub mod sim;
+pub mod tracker;
+pub mod vessel;

@@ -1,0 +1,56 @@
+//! `hmmarl`: the one binary of the project (CLI, configuration, clock and wiring).
+//!
+//! Each subcommand group lives in its own module under `src/cli/` and delegates to the library
+//! crates; this file only parses arguments, sets up logging and turns errors into one clear line.
+
+use clap::{Parser, Subcommand};
+
+mod cli;
+
+/// Hierarchical modular multi-agent RL (HM-MARL) for autonomous endovascular navigation.
+#[derive(Debug, Parser)]
+#[command(name = "hmmarl", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Vessel anatomies: generate, inspect, augment, import, fuse, mesh, plot.
+    Vessel(cli::vessel::Args),
+    /// Guidewire + catheter simulator: replay action scripts, benchmark.
+    Sim(cli::sim::Args),
+    /// Exported agent policies: inspect, benchmark.
+    Policy(cli::policy::Args),
+    /// G-code robot: check the board, jog an axis, run a simulated firmware.
+    Robot(cli::robot::Args),
+    /// Tracker IPC: echo samples, replay recordings, send operator commands.
+    Tracker(cli::tracker::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Vessel(args) => cli::vessel::run(args),
+        Command::Sim(args) => cli::sim::run(args),
+        Command::Policy(args) => cli::policy::run(args),
+        Command::Robot(args) => cli::robot::run(args),
+        Command::Tracker(args) => cli::tracker::run(args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            // One clear sentence (with its causes) instead of a panic or a backtrace.
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
