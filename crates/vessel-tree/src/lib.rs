@@ -5,4 +5,14 @@
 
 pub mod model;
 
+// Anatomy creation and tools (generator, augmentation, 3D Slicer import, scan fusion, statistics,
+// meshing, plotting).
+pub mod augment;
+pub mod fuse;
+pub mod generator;
+pub mod mesh;
+pub mod plot;
+pub mod slicer;
+pub mod stats;
+
 pub use model::{ArchType, Branch, BranchId, Insertion, Region, VesselTree};
