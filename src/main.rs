@@ -27,6 +27,8 @@ enum Command {
     Robot(cli::robot::Args),
     /// Tracker IPC: echo samples, replay recordings, send operator commands.
     Tracker(cli::tracker::Args),
+    /// Evaluation of agents (HM-MARL or single agent) on the study's tasks; statistics.
+    Eval(cli::eval::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -44,6 +46,7 @@ fn main() -> std::process::ExitCode {
         Command::Policy(args) => cli::policy::run(args),
         Command::Robot(args) => cli::robot::run(args),
         Command::Tracker(args) => cli::tracker::run(args),
+        Command::Eval(args) => cli::eval::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

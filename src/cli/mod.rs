@@ -1,5 +1,6 @@
 //! Subcommand groups of the `hmmarl` binary, one module each.
 
+pub mod eval;
 pub mod policy;
 pub mod robot;
 pub mod sim;
