@@ -21,6 +21,8 @@ pub mod replay;
 pub mod transport;
 pub mod values;
 
+/// The iceoryx2 version this crate is built on (for `set_log_level`, service types, WaitSets).
+pub use iceoryx2;
 pub use iceoryx2::prelude::{ipc, local};
 pub use messages::{ControllerStatus, DeviceTrack, OperatorCommand, TipSample};
 pub use transport::{

@@ -233,9 +233,21 @@ mod tests {
         );
         assert!(err.to_string().contains("line 3, column gw_y0_mm"));
         let err = parse_csv(&file(&["0.0,10,20,,,12,22,0.9,,,,,,,0"])).unwrap_err();
-        assert!(matches!(err, CsvError::PointAfterGap { line: 3, column: "gw_x2_mm" }));
+        assert!(matches!(
+            err,
+            CsvError::PointAfterGap {
+                line: 3,
+                column: "gw_x2_mm"
+            }
+        ));
         let err = parse_csv(&file(&["0.0,10,,,,,,0.9,,,,,,,0"])).unwrap_err();
-        assert!(matches!(err, CsvError::HalfPoint { line: 3, column: "gw_x0_mm" }));
+        assert!(matches!(
+            err,
+            CsvError::HalfPoint {
+                line: 3,
+                column: "gw_x0_mm"
+            }
+        ));
         let err = parse_csv(&file(&["0.0,10,20,0.9"])).unwrap_err();
         assert_eq!(err, CsvError::ColumnCount { line: 3, found: 4 });
         let err = parse_csv(&file(&[
@@ -248,6 +260,12 @@ mod tests {
         assert!(matches!(err, CsvError::BadHeader { line: 1, .. }));
         assert_eq!(parse_csv(&file(&[])).unwrap_err(), CsvError::Empty);
         let err = parse_csv(&file(&["0.0,NaN,20,,,,,0.9,,,,,,,0"])).unwrap_err();
-        assert!(matches!(err, CsvError::NotANumber { column: "gw_x0_mm", .. }));
+        assert!(matches!(
+            err,
+            CsvError::NotANumber {
+                column: "gw_x0_mm",
+                ..
+            }
+        ));
     }
 }

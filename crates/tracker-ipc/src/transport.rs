@@ -21,8 +21,8 @@ use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::{event, publish_subscribe};
 use iceoryx2::service::Service as IoxService;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::messages::{ControllerStatus, OperatorCommand, TipSample};
 use crate::values::{
@@ -165,6 +165,24 @@ impl IpcSettings {
         config.global.set_root_path(&path);
         Ok(config)
     }
+
+    /// Removes the one persistent object of an iceoryx2 domain (its node counter in
+    /// `/dev/shm/<prefix>..._node.<version>.global_mgmt`), which iceoryx2 keeps on purpose after
+    /// the last node has gone. Call it only when no process uses this prefix any more (a test
+    /// tearing down its isolated domain); `true` if there was one.
+    pub fn remove_domain_segment(&self) -> Result<bool, IpcError> {
+        let config = self.iceoryx_config()?;
+        // SAFETY: iceoryx2 marks this unsafe because processes still using the domain would lose
+        // their node counter; the caller guarantees none does (see above). No memory of this
+        // process is touched.
+        unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&config) }.map_err(
+            |e| IpcError::Iceoryx {
+                operation: "removing the domain segment",
+                service: String::new(),
+                reason: format!("{e:?}"),
+            },
+        )
+    }
 }
 
 /// Errors of the transport (setting it up, sending, receiving).
@@ -291,15 +309,16 @@ impl<S: IoxService, M: Message> Publisher<S, M> {
             .write_payload(message)
             .send()
             .map_err(iox_err("sending", name))?;
-        self.notifier
-            .notify()
-            .map_err(iox_err("notifying", name))?;
+        self.notifier.notify().map_err(iox_err("notifying", name))?;
         Ok(())
     }
 
     /// Number of subscribers currently connected to the service.
     pub fn subscriber_count(&self) -> usize {
-        self.endpoints.pubsub.dynamic_config().number_of_subscribers()
+        self.endpoints
+            .pubsub
+            .dynamic_config()
+            .number_of_subscribers()
     }
 
     /// Waits (sleeping 1 ms between looks) until at least `n` subscribers are connected; `false`
@@ -457,11 +476,7 @@ impl<S: IoxService, M: Message> Subscriber<S, M> {
         Ok(Some(self.account(publisher, message)))
     }
 
-    fn account(
-        &mut self,
-        publisher: UniquePublisherId,
-        message: M,
-    ) -> Delivery<M::Value> {
+    fn account(&mut self, publisher: UniquePublisherId, message: M) -> Delivery<M::Value> {
         let sequence = message.sequence();
         let value = match message.decode() {
             Ok(value) => value,
@@ -577,7 +592,10 @@ impl<S: IoxService, M: Message> Subscriber<S, M> {
 
     /// Number of publishers currently connected to the service.
     pub fn publisher_count(&self) -> usize {
-        self.endpoints.pubsub.dynamic_config().number_of_publishers()
+        self.endpoints
+            .pubsub
+            .dynamic_config()
+            .number_of_publishers()
     }
 
     /// The service name.

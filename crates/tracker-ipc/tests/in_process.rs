@@ -12,8 +12,7 @@ use tracker_ipc::transport::{
 };
 use tracker_ipc::values::encode_tip;
 use tracker_ipc::{
-    Agent, CommandKind, ControllerMode, Delivery, Field, Operator, Rejection, Status, local,
-    now_ns,
+    Agent, CommandKind, ControllerMode, Delivery, Field, Operator, Rejection, Status, local, now_ns,
 };
 
 const LONG: Duration = Duration::from_secs(5);
@@ -44,9 +43,15 @@ fn samples_arrive_in_order_with_content_and_age() {
         assert_eq!(r.info.new_publisher, i == 0);
         assert!(r.info.age < Duration::from_secs(5), "age {:?}", r.info.age);
     }
-    assert_eq!(sub.wait(Duration::from_millis(20)).unwrap(), Delivery::Timeout);
+    assert_eq!(
+        sub.wait(Duration::from_millis(20)).unwrap(),
+        Delivery::Timeout
+    );
     let stats = sub.stats();
-    assert_eq!((stats.received, stats.missing, stats.out_of_order), (5, 0, 0));
+    assert_eq!(
+        (stats.received, stats.missing, stats.out_of_order),
+        (5, 0, 0)
+    );
     assert_eq!(stats.publishers_seen, 1);
 }
 
@@ -66,7 +71,13 @@ fn gaps_and_out_of_order_samples_are_reported() {
         .collect();
     assert_eq!(
         infos,
-        vec![(0, 0, false), (1, 0, false), (4, 2, false), (3, 0, true), (5, 0, false)]
+        vec![
+            (0, 0, false),
+            (1, 0, false),
+            (4, 2, false),
+            (3, 0, true),
+            (5, 0, false)
+        ]
     );
     assert_eq!(sub.stats().missing, 2);
     assert_eq!(sub.stats().out_of_order, 1);
@@ -131,8 +142,7 @@ fn never_receiving_is_stale_too() {
     let world = World::new("never");
     let s = &world.settings;
     let mut sub =
-        TipSubscriber::<local::Service>::new(s, &s.tip_service, Duration::from_millis(50))
-            .unwrap();
+        TipSubscriber::<local::Service>::new(s, &s.tip_service, Duration::from_millis(50)).unwrap();
     match sub.wait(LONG).unwrap() {
         Delivery::Stale { ever_received, .. } => assert!(!ever_received),
         other => panic!("expected stale, got {other:?}"),

@@ -25,12 +25,25 @@ impl World {
             .tempdir()
             .expect("temp dir");
         let settings = IpcSettings::isolated(&prefix, root.path());
+        // Killed children leave resources that the next node cleans up, with warnings.
+        tracker_ipc::iceoryx2::prelude::set_log_level(
+            tracker_ipc::iceoryx2::prelude::LogLevel::Error,
+        );
         Self { settings, root }
     }
 
     /// Root directory of the iceoryx2 files.
     pub fn root(&self) -> &Path {
         self.root.path()
+    }
+
+    /// Removes the domain's persistent node counter, then lists what is left (must be nothing
+    /// once every port and node of the world has been dropped).
+    pub fn teardown(&self) -> Vec<PathBuf> {
+        self.settings
+            .remove_domain_segment()
+            .expect("remove domain segment");
+        self.leftovers()
     }
 
     /// Shared-memory objects and files left behind under this world's prefix / root.
