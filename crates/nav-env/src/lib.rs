@@ -1,1 +1,25 @@
-//! nav-env (under construction).
+//! nav-env: the study's navigation tasks on the rod simulator.
+//!
+//! * [`catalogue`]: sub-tasks A1, A2R, A2L, A3R, A3L and the long tasks A1,2 / A2,3 / A1,2,3
+//!   (right and left) as data, 20 start and 20 target points per region, the fixed train/eval
+//!   split of target points.
+//! * [`observation`]: the study's 18-value observation from tracked 2-D points only (shared with
+//!   the robot loop).
+//! * [`reward`]: reward, target test and episode end conditions.
+//! * [`stats`] and [`metrics`]: SR with Wilson interval, PT, PR, wall force, paired t-tests.
+//!
+//! Pure: no I/O, no clock, no global RNG; every random choice comes from a seed.
+#![warn(missing_docs)]
+
+pub mod catalogue;
+mod error;
+pub mod metrics;
+pub mod observation;
+pub mod reward;
+pub mod stats;
+
+pub use catalogue::{Catalogue, EpisodeSpec, RegionPoint, Split, SubTask, Task};
+pub use error::NavError;
+pub use metrics::{EpisodeRecord, TaskComparison, TaskSummary};
+pub use observation::{ImageBounds, OBSERVATION_LEN, ObservationBuilder};
+pub use reward::{EpisodeEnd, EpisodeLimits, Failure, RewardConfig};
