@@ -7,6 +7,9 @@
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::error::TreeError;
+use crate::tree::TreeCache;
+
 /// Index of a branch inside [`VesselTree::branches`]. Stable for a loaded tree.
 pub type BranchId = usize;
 
@@ -65,9 +68,53 @@ pub enum ArchType {
     TypeIII,
 }
 
+/// Written as in the file format: `type_i`, `type_ii`, `type_iii`.
+impl std::fmt::Display for ArchType {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ArchType::TypeI => "type_i",
+            ArchType::TypeII => "type_ii",
+            ArchType::TypeIII => "type_iii",
+        })
+    }
+}
+
 /// A whole anatomy: femoral insertion to the internal carotid arteries.
-#[derive(Debug, Clone, PartialEq)]
+///
+/// A `VesselTree` is always valid: the only ways to obtain one are [`VesselTree::from_parts`]
+/// and the loaders, which check every invariant listed in `assets/vessels/README.md` and
+/// return a [`TreeError`] naming the branch and point otherwise. The fields are private so that
+/// the derived caches (arc lengths, parent/child links, the segment BVH used by the queries)
+/// can never disagree with the geometry. To modify a tree, take it apart with
+/// [`VesselTree::into_parts`], change the parts and build a new one.
+#[derive(Debug, Clone)]
 pub struct VesselTree {
+    pub(crate) name: String,
+    pub(crate) arch_type: Option<ArchType>,
+    pub(crate) bovine: bool,
+    pub(crate) branches: Vec<Branch>,
+    pub(crate) insertion: Insertion,
+    pub(crate) regions: Vec<Region>,
+    /// Derived data, a pure function of the fields above.
+    pub(crate) cache: TreeCache,
+}
+
+/// Equality compares the anatomy (the parts), not the caches, which are derived from it.
+impl PartialEq for VesselTree {
+    fn eq(&self, other: &Self) -> bool {
+        self.name == other.name
+            && self.arch_type == other.arch_type
+            && self.bovine == other.bovine
+            && self.branches == other.branches
+            && self.insertion == other.insertion
+            && self.regions == other.regions
+    }
+}
+
+/// The parts a [`VesselTree`] is made of, as plain public data (what [`VesselTree::into_parts`]
+/// returns and [`TreeParts::build`] validates).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TreeParts {
     /// Human-readable identifier (e.g. `"patient-01"`).
     pub name: String,
     /// Arch type if known (generated anatomies always know it).
@@ -82,35 +129,74 @@ pub struct VesselTree {
     pub regions: Vec<Region>,
 }
 
+impl TreeParts {
+    /// Validates the parts and builds the tree (same as [`VesselTree::from_parts`]).
+    pub fn build(self) -> Result<VesselTree, TreeError> {
+        VesselTree::from_parts(
+            self.name,
+            self.arch_type,
+            self.bovine,
+            self.branches,
+            self.insertion,
+            self.regions,
+        )
+    }
+}
+
 /// Standard branch names.
 pub mod names {
+    /// `"right_common_femoral"`
     pub const RIGHT_COMMON_FEMORAL: &str = "right_common_femoral";
+    /// `"right_external_iliac"`
     pub const RIGHT_EXTERNAL_ILIAC: &str = "right_external_iliac";
+    /// `"right_common_iliac"`
     pub const RIGHT_COMMON_ILIAC: &str = "right_common_iliac";
+    /// `"left_common_femoral"`
     pub const LEFT_COMMON_FEMORAL: &str = "left_common_femoral";
+    /// `"left_external_iliac"`
     pub const LEFT_EXTERNAL_ILIAC: &str = "left_external_iliac";
+    /// `"left_common_iliac"`
     pub const LEFT_COMMON_ILIAC: &str = "left_common_iliac";
+    /// `"abdominal_aorta"`
     pub const ABDOMINAL_AORTA: &str = "abdominal_aorta";
+    /// `"descending_thoracic_aorta"`
     pub const DESCENDING_AORTA: &str = "descending_thoracic_aorta";
+    /// `"aortic_arch"`
     pub const AORTIC_ARCH: &str = "aortic_arch";
+    /// `"ascending_aorta"`
     pub const ASCENDING_AORTA: &str = "ascending_aorta";
+    /// `"bct"`
     pub const BCT: &str = "bct";
+    /// `"rsa"`
     pub const RSA: &str = "rsa";
+    /// `"rcca"`
     pub const RCCA: &str = "rcca";
+    /// `"rica"`
     pub const RICA: &str = "rica";
+    /// `"reca"`
     pub const RECA: &str = "reca";
+    /// `"lcca"`
     pub const LCCA: &str = "lcca";
+    /// `"lica"`
     pub const LICA: &str = "lica";
+    /// `"leca"`
     pub const LECA: &str = "leca";
+    /// `"lsa"`
     pub const LSA: &str = "lsa";
 }
 
 /// Standard region names used by the navigation tasks.
 pub mod regions {
+    /// `"insertion"`
     pub const INSERTION: &str = "insertion";
+    /// `"descending_aorta"`
     pub const DESCENDING_AORTA: &str = "descending_aorta";
+    /// `"rcca"`
     pub const RCCA: &str = "rcca";
+    /// `"lcca"`
     pub const LCCA: &str = "lcca";
+    /// `"rica"`
     pub const RICA: &str = "rica";
+    /// `"lica"`
     pub const LICA: &str = "lica";
 }

@@ -1,0 +1,91 @@
+//! Small geometric kernels shared by validation and the queries. Plain `f64` arithmetic in a
+//! fixed order (no `mul_add`), so results are bit-identical across runs.
+
+use nalgebra::{Point3, Vector3};
+
+/// Closest point to `p` on the segment `a + t (b - a)`, `t` in [0, 1].
+///
+/// `inv_len2` is `1 / |b - a|^2` (segments have non-zero length by validation). Returns `t` and
+/// the squared distance.
+#[inline]
+pub(crate) fn closest_t(p: &Point3<f64>, a: &Point3<f64>, ab: &Vector3<f64>, inv_len2: f64) -> f64 {
+    let ap = p - a;
+    let t = ap.dot(ab) * inv_len2;
+    t.clamp(0.0, 1.0)
+}
+
+/// Squared distance from `p` to an axis-aligned box (0 inside).
+#[inline]
+pub(crate) fn dist2_point_aabb(p: &[f64; 3], min: &[f64; 3], max: &[f64; 3]) -> f64 {
+    let mut d2 = 0.0;
+    for k in 0..3 {
+        let v = p[k];
+        let e = if v < min[k] {
+            min[k] - v
+        } else if v > max[k] {
+            v - max[k]
+        } else {
+            0.0
+        };
+        d2 += e * e;
+    }
+    d2
+}
+
+/// Distance between two axis-aligned boxes (0 when they overlap).
+#[inline]
+pub(crate) fn dist_aabb_aabb(
+    amin: &[f64; 3],
+    amax: &[f64; 3],
+    bmin: &[f64; 3],
+    bmax: &[f64; 3],
+) -> f64 {
+    let mut d2 = 0.0;
+    for k in 0..3 {
+        let e = if amax[k] < bmin[k] {
+            bmin[k] - amax[k]
+        } else if bmax[k] < amin[k] {
+            amin[k] - bmax[k]
+        } else {
+            0.0
+        };
+        d2 += e * e;
+    }
+    d2.sqrt()
+}
+
+/// A unit vector perpendicular to the unit vector `t`, chosen deterministically: the world axis
+/// least aligned with `t`, made orthogonal by Gram-Schmidt.
+pub(crate) fn any_perpendicular(t: &Vector3<f64>) -> Vector3<f64> {
+    let ax = t.x.abs();
+    let ay = t.y.abs();
+    let az = t.z.abs();
+    let axis = if ax <= ay && ax <= az {
+        Vector3::x()
+    } else if ay <= az {
+        Vector3::y()
+    } else {
+        Vector3::z()
+    };
+    (axis - t * t.dot(&axis)).normalize()
+}
+
+/// Rotates `v` by the minimal rotation taking unit vector `from` onto unit vector `to`
+/// (parallel transport of a normal between consecutive tangents).
+pub(crate) fn transport(v: &Vector3<f64>, from: &Vector3<f64>, to: &Vector3<f64>) -> Vector3<f64> {
+    let axis = from.cross(to);
+    let sin = axis.norm();
+    let cos = from.dot(to);
+    if sin < 1e-12 {
+        if cos > 0.0 {
+            return *v;
+        }
+        // Reversal: any rotation by pi about an axis perpendicular to `from` will do; use the
+        // component of v itself (deterministic).
+        let k = any_perpendicular(from);
+        return k * (2.0 * k.dot(v)) - v;
+    }
+    let k = axis / sin;
+    // Rodrigues' formula.
+    v * cos + k.cross(v) * sin + k * (k.dot(v) * (1.0 - cos))
+}
