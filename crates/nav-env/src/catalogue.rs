@@ -10,12 +10,15 @@ use nalgebra::Point3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use vessel_tree::{Branch, VesselTree, model::regions};
+use vessel_tree::{VesselTree, model::regions};
 
 use crate::NavError;
 
 /// Points sampled per region (start and target alike).
 pub const POINTS_PER_REGION: usize = 20;
+
+/// Seed of the region sampling: fixed, so every model sees the same points of an anatomy.
+pub const REGION_SEED: u64 = 2026;
 
 /// Indices (into a region's 20 points) of the target points used for training. Drawn once at
 /// random and fixed for every model and anatomy, as in the study.
@@ -224,14 +227,10 @@ pub struct EpisodeSpec {
 }
 
 impl Catalogue {
-    /// Samples the points of every region the tasks use. Points are evenly spaced at the centres
-    /// of 20 equal arc-length slices of the region's interval (deterministic; no seed needed).
+    /// Samples the points of every region the tasks use with vessel-tree's seeded sampling
+    /// (`VesselTree::sample_region(region, 20, REGION_SEED)`: uniform in arc length over the
+    /// region's interval, in draw order), so the points are a pure function of the anatomy.
     pub fn new(tree: &VesselTree) -> Result<Self, NavError> {
-        // Validates every branch (points, radii, parents) before any indexing below.
-        tsm::TreeGraph::new(tree, 1.0).map_err(|source| NavError::Tree {
-            anatomy: tree.name.clone(),
-            source,
-        })?;
         let mut out = BTreeMap::new();
         for sub in SubTask::ALL {
             let needed = sub.start_region().into_iter().chain([sub.target_region()]);
@@ -239,47 +238,22 @@ impl Catalogue {
                 if out.contains_key(name) {
                     continue;
                 }
-                let region = tree
-                    .regions
-                    .iter()
-                    .find(|r| r.name == name)
-                    .ok_or_else(|| NavError::MissingRegion {
-                        anatomy: tree.name.clone(),
+                let locations = tree
+                    .sample_region(name, POINTS_PER_REGION, REGION_SEED)
+                    .map_err(|_| NavError::MissingRegion {
+                        anatomy: tree.name().to_owned(),
                         region: name.to_owned(),
                         task: sub.name().to_owned(),
                     })?;
-                let branch = tree
-                    .branches
+                let points = locations
                     .iter()
-                    .find(|b| b.name == region.branch)
-                    .ok_or_else(|| NavError::MissingRegion {
-                        anatomy: tree.name.clone(),
-                        region: format!("{name} (its branch `{}`)", region.branch),
-                        task: sub.name().to_owned(),
-                    })?;
-                let length = branch_length(branch);
-                if !(region.start_mm >= 0.0
-                    && region.end_mm > region.start_mm
-                    && region.end_mm <= length + 1e-6)
-                {
-                    return Err(NavError::BadRegion {
-                        anatomy: tree.name.clone(),
-                        region: name.to_owned(),
-                        branch: branch.name.clone(),
-                        start_mm: region.start_mm,
-                        end_mm: region.end_mm,
-                        length_mm: length,
-                    });
-                }
-                let slice = (region.end_mm - region.start_mm) / POINTS_PER_REGION as f64;
-                let points = (0..POINTS_PER_REGION)
-                    .map(|index| {
-                        let arc_mm = region.start_mm + (index as f64 + 0.5) * slice;
-                        let (point_mm, radius_mm) = point_on_branch(branch, arc_mm);
+                    .enumerate()
+                    .map(|(index, l)| {
+                        let (point_mm, radius_mm) = tree.location_point(l);
                         RegionPoint {
                             index,
-                            branch: branch.name.clone(),
-                            arc_mm,
+                            branch: tree.branch(l.branch).name.clone(),
+                            arc_mm: l.arclength_mm,
                             point_mm,
                             radius_mm,
                         }
@@ -289,7 +263,7 @@ impl Catalogue {
             }
         }
         Ok(Self {
-            anatomy: tree.name.clone(),
+            anatomy: tree.name().to_owned(),
             regions: out,
         })
     }
@@ -323,30 +297,4 @@ impl Catalogue {
             targets,
         }
     }
-}
-
-/// Length of a branch's centerline polyline, mm.
-pub fn branch_length(branch: &Branch) -> f64 {
-    branch
-        .points_mm
-        .windows(2)
-        .map(|w| (w[1] - w[0]).norm())
-        .sum()
-}
-
-/// Point and radius at `arc_mm` along a branch (linear between centerline points, clamped).
-pub fn point_on_branch(branch: &Branch, arc_mm: f64) -> (Point3<f64>, f64) {
-    let mut acc = 0.0;
-    for i in 1..branch.points_mm.len() {
-        let (a, b) = (branch.points_mm[i - 1], branch.points_mm[i]);
-        let len = (b - a).norm();
-        if acc + len >= arc_mm && len > 0.0 {
-            let t = ((arc_mm - acc) / len).clamp(0.0, 1.0);
-            let r = branch.radii_mm[i - 1] + (branch.radii_mm[i] - branch.radii_mm[i - 1]) * t;
-            return (a + (b - a) * t, r);
-        }
-        acc += len;
-    }
-    let last = branch.points_mm.len() - 1;
-    (branch.points_mm[last], branch.radii_mm[last])
 }

@@ -24,25 +24,6 @@ pub enum NavError {
         /// Task needing it.
         task: String,
     },
-    /// A region's interval lies outside its branch or is empty.
-    #[error(
-        "anatomy `{anatomy}` region `{region}`: interval {start_mm}..{end_mm} mm is not inside \
-         branch `{branch}` (0..{length_mm} mm)"
-    )]
-    BadRegion {
-        /// Anatomy name.
-        anatomy: String,
-        /// Region name.
-        region: String,
-        /// Branch of the region.
-        branch: String,
-        /// Interval start, mm.
-        start_mm: f64,
-        /// Interval end, mm.
-        end_mm: f64,
-        /// Branch length, mm.
-        length_mm: f64,
-    },
     /// The anatomy itself is malformed (from the TSM's graph building).
     #[error("anatomy `{anatomy}`: {source}")]
     Tree {

@@ -3,8 +3,8 @@
 
 mod common;
 
-use common::test_tree;
-use nav_env::catalogue::{EVAL_TARGETS, POINTS_PER_REGION, TRAIN_TARGETS};
+use common::{test_parts, test_tree};
+use nav_env::catalogue::{EVAL_TARGETS, POINTS_PER_REGION, REGION_SEED, TRAIN_TARGETS};
 use nav_env::{Catalogue, NavError, Split, SubTask, Task};
 
 #[test]
@@ -31,18 +31,29 @@ fn tasks_parse_and_chain_sub_tasks() {
 }
 
 #[test]
-fn twenty_evenly_spaced_points_per_region() {
-    let c = Catalogue::new(&test_tree()).unwrap();
+fn twenty_points_per_region_from_vessel_tree_sampling() {
+    let tree = test_tree();
+    let c = Catalogue::new(&tree).unwrap();
     let rcca = c.region("rcca").unwrap();
     assert_eq!(rcca.len(), POINTS_PER_REGION);
-    // Region 20..80 mm in 20 slices of 3 mm: centres at 21.5, 24.5, ...
-    assert!((rcca[0].arc_mm - 21.5).abs() < 1e-12);
-    assert!((rcca[19].arc_mm - 78.5).abs() < 1e-12);
-    // rcca runs straight up from (20, 0, 302): arc 21.5 -> z = 323.5.
-    assert!((rcca[0].point_mm.z - 323.5).abs() < 1e-9);
-    assert_eq!(rcca[0].radius_mm, 4.0);
-    // A1 has no start region; the other regions are all there.
+    let expect = tree.sample_region("rcca", 20, REGION_SEED).unwrap();
+    for (p, l) in rcca.iter().zip(&expect) {
+        assert_eq!(p.arc_mm, l.arclength_mm);
+        // Region rcca is 20..80 mm of a straight branch from (20, 0, 302) going up, radius 4.
+        assert!((20.0..=80.0).contains(&p.arc_mm));
+        assert!((p.point_mm.z - (302.0 + p.arc_mm)).abs() < 1e-9);
+        assert_eq!(p.radius_mm, 4.0);
+        assert_eq!(p.branch, "rcca");
+    }
+    // Points spread over the interval (not all in one place).
+    let (lo, hi) = rcca.iter().fold((f64::MAX, f64::MIN), |(a, b), p| {
+        (a.min(p.arc_mm), b.max(p.arc_mm))
+    });
+    assert!(hi - lo > 30.0);
+    // A1 has no start region; the other five regions are all there.
     assert_eq!(c.regions.len(), 5);
+    // Pure function of the anatomy.
+    assert_eq!(c, Catalogue::new(&tree).unwrap());
 }
 
 #[test]
@@ -86,9 +97,10 @@ fn episodes_are_reproducible_from_the_seed() {
 }
 
 #[test]
-fn bad_anatomies_are_named_errors() {
-    let mut t = test_tree();
-    t.regions.retain(|r| r.name != "lica");
+fn a_missing_region_is_a_named_error() {
+    let mut parts = test_parts();
+    parts.regions.retain(|r| r.name != "lica");
+    let t = parts.build().unwrap();
     assert_eq!(
         Catalogue::new(&t).unwrap_err(),
         NavError::MissingRegion {
@@ -97,15 +109,4 @@ fn bad_anatomies_are_named_errors() {
             task: "A3L".into()
         }
     );
-    let mut t = test_tree();
-    t.regions[2].end_mm = 500.0;
-    assert!(
-        matches!(Catalogue::new(&t).unwrap_err(), NavError::BadRegion { ref region, .. } if region == "rcca")
-    );
-    let mut t = test_tree();
-    t.branches[2].radii_mm.pop();
-    assert!(matches!(
-        Catalogue::new(&t).unwrap_err(),
-        NavError::Tree { .. }
-    ));
 }

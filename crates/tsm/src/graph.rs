@@ -67,16 +67,16 @@ impl TreeGraph {
                 why: "must be a finite positive length",
             });
         }
-        if tree.branches.is_empty() {
+        if tree.branches().is_empty() {
             return Err(TsmError::EmptyTree {
-                tree: tree.name.clone(),
+                tree: tree.name().to_owned(),
             });
         }
         let mut nodes = Vec::new();
-        let mut branch_start = Vec::with_capacity(tree.branches.len());
+        let mut branch_start = Vec::with_capacity(tree.branches().len());
         let mut adjacency: Vec<Vec<(NodeId, f64)>> = Vec::new();
-        let mut branch_names = Vec::with_capacity(tree.branches.len());
-        for (branch_id, branch) in tree.branches.iter().enumerate() {
+        let mut branch_names = Vec::with_capacity(tree.branches().len());
+        for (branch_id, branch) in tree.branches().iter().enumerate() {
             validate_branch(branch)?;
             let first = nodes.len();
             branch_start.push(first);
@@ -112,7 +112,7 @@ impl TreeGraph {
             }
         }
         // Junctions: child's first node to the parent node nearest the take-off arc length.
-        for (branch_id, branch) in tree.branches.iter().enumerate() {
+        for (branch_id, branch) in tree.branches().iter().enumerate() {
             let Some(parent_name) = &branch.parent else {
                 if branch_id != 0 {
                     return Err(TsmError::SecondRoot {
@@ -138,9 +138,9 @@ impl TreeGraph {
         }
         let insertion_branch = branch_names
             .iter()
-            .position(|n| *n == tree.insertion.branch)
+            .position(|n| *n == tree.insertion().branch)
             .ok_or_else(|| TsmError::UnknownBranch {
-                name: tree.insertion.branch.clone(),
+                name: tree.insertion().branch.clone(),
             })?;
         let range = branch_start[insertion_branch]
             ..branch_start
@@ -149,8 +149,8 @@ impl TreeGraph {
                 .unwrap_or(nodes.len());
         let insertion = range
             .min_by(|&a, &b| {
-                let da = (nodes[a].point_mm - tree.insertion.point_mm).norm_squared();
-                let db = (nodes[b].point_mm - tree.insertion.point_mm).norm_squared();
+                let da = (nodes[a].point_mm - tree.insertion().point_mm).norm_squared();
+                let db = (nodes[b].point_mm - tree.insertion().point_mm).norm_squared();
                 da.total_cmp(&db)
             })
             .unwrap_or(branch_start[insertion_branch]);

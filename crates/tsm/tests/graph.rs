@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{line, test_tree};
+use common::test_tree;
 use tsm::{TreeGraph, TsmError};
 
 #[test]
@@ -56,45 +56,8 @@ fn distances_ancestors_and_walks() {
 }
 
 #[test]
-fn bad_trees_are_named_errors() {
-    let mut t = test_tree();
-    t.branches[2].parent = Some("nope".into());
-    assert_eq!(
-        TreeGraph::new(&t, 1.0).unwrap_err(),
-        TsmError::UnknownParent {
-            branch: "rcca".into(),
-            parent: "nope".into()
-        }
-    );
-    let mut t = test_tree();
-    t.branches[3].radii_mm.pop();
-    assert!(matches!(
-        TreeGraph::new(&t, 1.0).unwrap_err(),
-        TsmError::RadiiLength { ref branch, points: 40, radii: 39 } if branch == "rica"
-    ));
-    let mut t = test_tree();
-    t.branches[1].radii_mm[3] = f64::NAN;
-    assert!(matches!(
-        TreeGraph::new(&t, 1.0).unwrap_err(),
-        TsmError::BadValue {
-            index: 3,
-            what: "radius",
-            ..
-        }
-    ));
-    let mut t = test_tree();
-    t.branches
-        .push(line("loose", None, 0.0, [0.0; 3], [1.0, 0.0, 0.0], 2, 1.0));
-    assert!(matches!(
-        TreeGraph::new(&t, 1.0).unwrap_err(),
-        TsmError::SecondRoot { .. }
-    ));
-    let mut t = test_tree();
-    t.insertion.branch = "femoral".into();
-    assert!(matches!(
-        TreeGraph::new(&t, 1.0).unwrap_err(),
-        TsmError::UnknownBranch { .. }
-    ));
+fn bad_arguments_are_named_errors() {
+    // The tree itself is validated by vessel-tree; what is left to reject is ours.
     assert!(matches!(
         TreeGraph::new(&test_tree(), 0.0).unwrap_err(),
         TsmError::BadConfig {
@@ -102,4 +65,15 @@ fn bad_trees_are_named_errors() {
             ..
         }
     ));
+    assert!(matches!(
+        TreeGraph::new(&test_tree(), f64::NAN).unwrap_err(),
+        TsmError::BadConfig { .. }
+    ));
+    let g = TreeGraph::new(&test_tree(), 1.0).unwrap();
+    assert_eq!(
+        g.node_at("femoral", 3.0).unwrap_err(),
+        TsmError::UnknownBranch {
+            name: "femoral".into()
+        }
+    );
 }

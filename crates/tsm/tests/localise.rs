@@ -5,7 +5,7 @@ mod common;
 
 use std::sync::Arc;
 
-use common::{frontal, normal, test_tree};
+use common::{frontal, normal, test_parts, test_tree};
 use nalgebra::Point3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -95,18 +95,19 @@ fn noisy_tracking_stays_within_a_few_mm_of_the_truth() {
 fn continuity_keeps_the_branch_where_projections_overlap() {
     // A tree where a second branch lies exactly behind the rcca in the frontal view (same x, z;
     // different y): a single image cannot tell them apart, the path that led there can.
-    let mut tree = test_tree();
-    let mut ghost = tree.branches[2].clone();
+    let mut parts = test_parts();
+    let mut ghost = parts.branches[2].clone();
     ghost.name = "ghost".into();
     ghost.parent = Some("lsa".into());
     ghost.takeoff_mm = 50.0;
     for p in &mut ghost.points_mm {
         p.y = 50.0;
     }
-    // Start the ghost from the lsa's distal part so it connects; its first point projects on
-    // the rcca's first point.
-    ghost.points_mm[0] = Point3::new(20.0, 50.0, 302.0);
-    tree.branches.push(ghost);
+    // The ghost leaves the lsa at 50 mm (x 70, y 51) and runs over to lie behind the rcca.
+    ghost.points_mm.insert(0, Point3::new(70.0, 51.0, 300.0));
+    ghost.radii_mm.insert(0, 4.0);
+    parts.branches.push(ghost);
+    let tree = parts.build().unwrap();
     let g = Arc::new(TreeGraph::new(&tree, 1.0).unwrap());
     let mut loc = Localiser::new(g.clone(), &frontal, LocaliserConfig::default()).unwrap();
     loc.reset(Some(g.insertion())).unwrap();

@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use nalgebra::{Point3, Vector3};
-use vessel_tree::{Branch, Insertion, Region, VesselTree};
+use vessel_tree::{Branch, Insertion, Region, TreeParts, VesselTree};
 
 pub fn line(
     name: &str,
@@ -36,8 +36,8 @@ fn region(name: &str, branch: &str, start_mm: f64, end_mm: f64) -> Region {
     }
 }
 
-pub fn test_tree() -> VesselTree {
-    VesselTree {
+pub fn test_parts() -> TreeParts {
+    TreeParts {
         name: "nav-test".into(),
         arch_type: None,
         bovine: false,
@@ -111,4 +111,8 @@ pub fn test_tree() -> VesselTree {
             region("lica", "lica", 20.0, 60.0),
         ],
     }
+}
+
+pub fn test_tree() -> VesselTree {
+    test_parts().build().expect("the test anatomy is valid")
 }

@@ -5,7 +5,7 @@
 #![allow(dead_code)]
 
 use nalgebra::{Point3, Vector3};
-use vessel_tree::{Branch, Insertion, VesselTree};
+use vessel_tree::{Branch, Insertion, TreeParts, VesselTree};
 
 pub fn line(
     name: &str,
@@ -29,8 +29,8 @@ pub fn line(
     }
 }
 
-pub fn test_tree() -> VesselTree {
-    VesselTree {
+pub fn test_parts() -> TreeParts {
+    TreeParts {
         name: "tsm-test".into(),
         arch_type: None,
         bovine: false,
@@ -106,6 +106,10 @@ pub fn test_tree() -> VesselTree {
         },
         regions: vec![],
     }
+}
+
+pub fn test_tree() -> VesselTree {
+    test_parts().build().expect("the test anatomy is valid")
 }
 
 pub fn frontal(p: &Point3<f64>) -> [f64; 2] {
