@@ -58,13 +58,15 @@ pub struct Region {
 
 /// Aortic arch type by the clinical height classification, plus the bovine branching variant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
 pub enum ArchType {
     /// All great vessels arise at the level of the outer curvature.
+    #[serde(rename = "type_i")]
     TypeI,
     /// The BCT arises between the outer and inner curvature lines.
+    #[serde(rename = "type_ii")]
     TypeII,
     /// The BCT arises below the inner curvature line.
+    #[serde(rename = "type_iii")]
     TypeIII,
 }
 

@@ -17,8 +17,12 @@ pub fn straight(
 ) -> Branch {
     let a = Point3::from(a);
     let b = Point3::from(b);
-    let points_mm = (0..n).map(|i| a + (b - a) * (i as f64 / (n - 1) as f64)).collect();
-    let radii_mm = (0..n).map(|i| ra + (rb - ra) * (i as f64 / (n - 1) as f64)).collect();
+    let points_mm = (0..n)
+        .map(|i| a + (b - a) * (i as f64 / (n - 1) as f64))
+        .collect();
+    let radii_mm = (0..n)
+        .map(|i| ra + (rb - ra) * (i as f64 / (n - 1) as f64))
+        .collect();
     Branch {
         name: name.to_owned(),
         parent: parent.map(str::to_owned),
@@ -37,10 +41,46 @@ pub fn y_parts() -> TreeParts {
         arch_type: None,
         bovine: false,
         branches: vec![
-            straight("trunk", None, 0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 100.0], 101, 10.0, 10.0),
-            straight("right", Some("trunk"), 60.0, [0.0, 0.0, 60.0], [-50.0, 0.0, 60.0], 51, 3.0, 3.0),
-            straight("left", Some("trunk"), 100.0, [0.0, 0.0, 100.0], [40.0, 0.0, 100.0], 41, 4.0, 4.0),
-            straight("twig", Some("right"), 20.0, [-20.0, 0.0, 60.0], [-20.0, 15.0, 60.0], 16, 1.5, 1.5),
+            straight(
+                "trunk",
+                None,
+                0.0,
+                [0.0, 0.0, 0.0],
+                [0.0, 0.0, 100.0],
+                101,
+                10.0,
+                10.0,
+            ),
+            straight(
+                "right",
+                Some("trunk"),
+                60.0,
+                [0.0, 0.0, 60.0],
+                [-50.0, 0.0, 60.0],
+                51,
+                3.0,
+                3.0,
+            ),
+            straight(
+                "left",
+                Some("trunk"),
+                100.0,
+                [0.0, 0.0, 100.0],
+                [40.0, 0.0, 100.0],
+                41,
+                4.0,
+                4.0,
+            ),
+            straight(
+                "twig",
+                Some("right"),
+                20.0,
+                [-20.0, 0.0, 60.0],
+                [-20.0, 15.0, 60.0],
+                16,
+                1.5,
+                1.5,
+            ),
         ],
         insertion: Insertion {
             branch: "trunk".to_owned(),
