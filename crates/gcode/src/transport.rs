@@ -285,12 +285,10 @@ pub fn spawn_pty_sim(
         std::thread::Builder::new()
             .name("sim-marlin-pty".into())
             .spawn(move || {
-                // Keep the slave open so the master does not see a hang-up between clients, but
-                // allow clients to open the device although it is in use.
-                let mut slave = slave;
-                let _ = slave.set_exclusive(false);
-                run_sim(master, sim, stop, disconnect, speedup);
+                // Close our slave handle: clients open the device by path (exclusively, as a
+                // real port), and while none is connected the master just reports EIO.
                 drop(slave);
+                run_sim(master, sim, stop, disconnect, speedup);
             })
             .map_err(|e| serialport::Error::new(serialport::ErrorKind::Io(e.kind()), "spawn"))?
     };
