@@ -40,6 +40,11 @@ pub struct StepCommand {
 /// The settle delay the study used after every in-vitro step (s).
 pub const SETTLE_S: f64 = 0.5;
 
+/// Microsteps the host keeps inside the soft limits and the carriage gap. In relative mode the
+/// host knows the firmware's floating-point position only to half a step (it rebuilds it from
+/// M114's step counts), so the firmware's rounding may land one step off the host's.
+pub const SAFETY_MARGIN_STEPS: i64 = 2;
+
 /// Why a command was changed before sending.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Clamp {
@@ -242,11 +247,14 @@ impl MotionPlanner {
                 target[i] = self.commanded[i] + s * (target[i] - self.commanded[i]);
             }
         }
-        // Round to microsteps, staying inside the soft limits.
+        // Round to microsteps, staying SAFETY_MARGIN_STEPS inside the soft limits (never
+        // moving outward when already inside the margin).
         let mut target_steps = [0i64; 4];
         for (i, spec) in m.axes.iter().enumerate() {
-            let lo = (spec.min * spec.steps_per_unit - 1e-9).ceil() as i64;
-            let hi = (spec.max * spec.steps_per_unit + 1e-9).floor() as i64;
+            let lo = (spec.min * spec.steps_per_unit - 1e-9).ceil() as i64 + SAFETY_MARGIN_STEPS;
+            let hi =
+                (spec.max * spec.steps_per_unit + 1e-9).floor() as i64 - SAFETY_MARGIN_STEPS;
+            let (lo, hi) = (lo.min(self.steps[i]), hi.max(self.steps[i]));
             target_steps[i] = ((target[i] * spec.steps_per_unit).round() as i64).clamp(lo, hi);
         }
         // Rounding may shave the gap by a fraction of a microstep: pull back whichever
@@ -259,8 +267,10 @@ impl MotionPlanner {
             m.carriage_gap_mm(&u)
         };
         let start_gap = gap_of(&self.steps);
+        let margin_mm = SAFETY_MARGIN_STEPS as f64
+            * (m.axes[0].microstep() + m.axes[2].microstep());
         let mut guard = 0;
-        while gap_of(&target_steps) < gmin.min(start_gap) - 1e-9 && guard < 64 {
+        while gap_of(&target_steps) < (gmin + margin_mm).min(start_gap) - 1e-9 && guard < 256 {
             if target_steps[0] > self.steps[0] {
                 target_steps[0] -= 1;
             } else if target_steps[2] < self.steps[2] {
@@ -434,7 +444,7 @@ mod tests {
                 settle: false,
             })
             .unwrap();
-        assert_eq!(mv.target_steps[0], 0);
+        assert_eq!(mv.target_steps[0], SAFETY_MARGIN_STEPS);
         assert!(mv.clamps.iter().any(|c| matches!(c, Clamp::SoftLimit { .. })));
     }
 

@@ -290,13 +290,13 @@ pub fn parse_m114(line: &str) -> Result<PositionReport, ReplyError> {
     Ok(report)
 }
 
-/// Parses the M115 line: `KEY:value` pairs where keys are `[A-Z0-9_]+` and values run up to the
+/// Parses the M115 line: `KEY:value` pairs where keys are `[A-Z][A-Z0-9_]*` and values run up to the
 /// next ` KEY:`.
 pub fn parse_m115(line: &str) -> Result<FirmwareInfo, ReplyError> {
     let is_key_start = |s: &str| -> Option<usize> {
         let end = s.find(':')?;
         let key = &s[..end];
-        (!key.is_empty()
+        (key.as_bytes().first().is_some_and(u8::is_ascii_uppercase)
             && key
                 .bytes()
                 .all(|b| b.is_ascii_uppercase() || b.is_ascii_digit() || b == b'_'))
