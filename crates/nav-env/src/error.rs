@@ -62,4 +62,15 @@ pub enum NavError {
         /// Given.
         got: usize,
     },
+    /// The simulator or its lumen could not be set up or restored.
+    #[error("anatomy `{anatomy}`: simulator: {message}")]
+    Simulator {
+        /// Anatomy name.
+        anatomy: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// `step` without a running episode (call `reset` first, or after the episode ended).
+    #[error("no running episode: call reset first (an ended episode needs a new reset)")]
+    NoEpisode,
 }

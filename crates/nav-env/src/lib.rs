@@ -12,14 +12,19 @@
 #![warn(missing_docs)]
 
 pub mod catalogue;
+pub mod env;
 mod error;
+pub mod eval;
+pub mod expert;
 pub mod metrics;
 pub mod observation;
 pub mod reward;
 pub mod stats;
 
 pub use catalogue::{Catalogue, EpisodeSpec, RegionPoint, Split, SubTask, Task};
+pub use env::{EnvOptions, Mode, NavEnv, Randomisation, StepInfo, StepOutput};
 pub use error::NavError;
+pub use expert::{Expert, ExpertConfig, PrivilegedView};
 pub use metrics::{EpisodeRecord, TaskComparison, TaskSummary};
 pub use observation::{ImageBounds, OBSERVATION_LEN, ObservationBuilder};
 pub use reward::{EpisodeEnd, EpisodeLimits, Failure, RewardConfig};

@@ -1,0 +1,815 @@
+//! Episodes on the rod simulator: `reset(task, seed)` and `step(action)`.
+//!
+//! Per step: the action (4 values in `[-1, 1]`) is scaled to the device limits and stepped; the
+//! simulator's tracking points (leading tip, 2 mm, 4 mm) are projected with the C-arm, passed
+//! through the tracking model (noise, latency, dropped frames); the TSM localises the tip from
+//! them and decides the active stage and target; the observation is built from the tracked
+//! points only. Reward, success, path ratio and wall force use the simulator's 3-D truth (they
+//! are the experiment's measurements, never agent inputs).
+
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
+
+use nalgebra::{Point3, Vector3};
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rod_sim::{
+    Action, CArm, DeviceAction, DeviceId, DeviceSet, SimParams, SimState, Simulator, SolveStatus,
+    TubeNetwork, V3,
+};
+use serde::{Deserialize, Serialize};
+use tsm::{
+    Decision, Localiser, LocaliserConfig, NodeId, Plan, Stage, Target, TreeGraph, Tsm, TsmConfig,
+};
+use vessel_tree::VesselTree;
+use vessel_tree::augment::{AugmentRanges, Augmentation};
+
+use crate::expert::{Expert, ExpertConfig, PrivilegedView};
+use crate::observation::{BOUNDS_MARGIN, ImageBounds, OBSERVATION_LEN, ObservationBuilder};
+use crate::reward::{
+    EpisodeEnd, EpisodeLimits, Failure, RewardConfig, episode_end, target_reached,
+};
+use crate::{Catalogue, EpisodeRecord, NavError, RegionPoint, Split, SubTask, Task};
+
+/// How the agents of a long task are organised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// HM-MARL: one agent per sub-task, chained by the TSM (intermediate targets).
+    Hm,
+    /// SA-RL: one agent for the whole task, aiming at the final target from the start.
+    Sa,
+}
+
+/// Domain randomisation, all drawn from the episode seed. Defaults: everything off.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Randomisation {
+    /// Anatomy augmentation (the study's +-10 deg rotations, 0.7-1.3 height and width scale).
+    pub augment_anatomy: bool,
+    /// Wall friction coefficient range (`None`: the simulator's value).
+    pub friction_range: Option<[f64; 2]>,
+    /// Scale range of both devices' bending stiffness (`None`: 1).
+    pub stiffness_scale_range: Option<[f64; 2]>,
+    /// Standard deviation of Gaussian noise on each tracked image coordinate, mm.
+    pub tracking_noise_mm: f64,
+    /// Frames of tracking latency (the observation shows the image of `n` steps ago).
+    pub tracking_latency_frames: u32,
+    /// Probability that a frame is dropped (the last delivered points are repeated).
+    pub dropped_frame_probability: f64,
+}
+
+impl Default for Randomisation {
+    fn default() -> Self {
+        Self {
+            augment_anatomy: false,
+            friction_range: None,
+            stiffness_scale_range: None,
+            tracking_noise_mm: 0.0,
+            tracking_latency_frames: 0,
+            dropped_frame_probability: 0.0,
+        }
+    }
+}
+
+impl Randomisation {
+    fn physics_is_fixed(&self) -> bool {
+        !self.augment_anatomy
+            && self.friction_range.is_none()
+            && self.stiffness_scale_range.is_none()
+    }
+}
+
+/// Everything that configures an environment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvOptions {
+    /// The two devices.
+    pub devices: DeviceSet,
+    /// Simulator settings (control period, speed limits, friction).
+    pub sim: SimParams,
+    /// Fluoroscopy view.
+    pub carm: CArm,
+    /// Reward coefficients.
+    pub reward: RewardConfig,
+    /// Truncation.
+    pub limits: EpisodeLimits,
+    /// Which half of the target points to draw from.
+    pub split: Split,
+    /// HM-MARL or single agent.
+    pub mode: Mode,
+    /// Domain randomisation.
+    pub randomisation: Randomisation,
+    /// Localisation tuning.
+    pub localiser: LocaliserConfig,
+    /// TSM hysteresis.
+    pub tsm: TsmConfig,
+    /// The expert (start states, `act_expert`).
+    pub expert: ExpertConfig,
+    /// A device penetrating the wall by more than this has left the tree (failure), mm.
+    pub max_penetration_mm: f64,
+    /// Steps the expert may take to produce a start state.
+    pub start_state_steps: u32,
+}
+
+impl EnvOptions {
+    /// The study's evaluation setting: realistic devices, default view, 1500 steps, eval split,
+    /// HM-MARL, no randomisation.
+    pub fn evaluation() -> Self {
+        Self {
+            devices: DeviceSet::preset("realistic")
+                .expect("the realistic preset ships with rod-sim"),
+            sim: SimParams::default(),
+            carm: CArm::default(),
+            reward: RewardConfig::default(),
+            limits: EpisodeLimits::EVAL,
+            split: Split::Eval,
+            mode: Mode::Hm,
+            randomisation: Randomisation::default(),
+            localiser: LocaliserConfig::default(),
+            tsm: TsmConfig::default(),
+            expert: ExpertConfig::default(),
+            max_penetration_mm: 3.0,
+            start_state_steps: 1500,
+        }
+    }
+
+    /// The study's training setting: as [`Self::evaluation`] with 200 steps and the train split.
+    pub fn training() -> Self {
+        Self {
+            limits: EpisodeLimits::TRAIN,
+            split: Split::Train,
+            ..Self::evaluation()
+        }
+    }
+}
+
+/// The derived data of one (possibly augmented) anatomy.
+#[derive(Debug, Clone)]
+struct World {
+    tree: VesselTree,
+    graph: Arc<TreeGraph>,
+    catalogue: Catalogue,
+    network: TubeNetwork,
+    bounds: ImageBounds,
+}
+
+impl World {
+    fn new(tree: VesselTree, carm: &CArm) -> Result<Self, NavError> {
+        let anatomy = tree.name().to_owned();
+        let graph = Arc::new(TreeGraph::new(&tree, 1.0).map_err(|source| NavError::Tree {
+            anatomy: anatomy.clone(),
+            source,
+        })?);
+        let catalogue = Catalogue::new(&tree)?;
+        let branches = tree
+            .branches()
+            .iter()
+            .map(|b| {
+                (
+                    b.name.clone(),
+                    b.parent.clone(),
+                    b.points_mm.iter().map(v3).collect(),
+                    b.radii_mm.clone(),
+                )
+            })
+            .collect();
+        let ins = tree.insertion();
+        let network =
+            TubeNetwork::new(branches, v3(&ins.point_mm), v3v(&ins.direction)).map_err(|e| {
+                NavError::Simulator {
+                    anatomy: anatomy.clone(),
+                    message: e.to_string(),
+                }
+            })?;
+        let bounds = ImageBounds::from_points(
+            graph.nodes().iter().map(|n| carm.project(v3(&n.point_mm))),
+            BOUNDS_MARGIN,
+        )?;
+        Ok(Self {
+            tree,
+            graph,
+            catalogue,
+            network,
+            bounds,
+        })
+    }
+}
+
+/// What a step reports besides observation and reward.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepInfo {
+    /// Steps taken in this episode.
+    pub step: u32,
+    /// Centerline distance from the tip to the final target, mm.
+    pub remaining_path_mm: f64,
+    /// remaining / initial path length.
+    pub path_ratio: f64,
+    /// Largest wall contact force this step, N.
+    pub wall_force_n: f64,
+    /// Largest wall contact force so far in the episode, N.
+    pub max_wall_force_n: f64,
+    /// Sub-task whose part of the route the (true) tip is in.
+    pub tip_region: SubTask,
+    /// Active stage of the TSM and its sub-task.
+    pub active: SubTask,
+    /// Whether the final target was reached.
+    pub success: bool,
+    /// Failure, if the episode failed.
+    pub failure: Option<Failure>,
+    /// Whether the 2-D localisation agreed with the 3-D truth this step.
+    pub localisation_agrees: bool,
+    /// The TSM's decision.
+    pub decision: Decision,
+    /// The solver's status.
+    pub solver_status: SolveStatus,
+}
+
+/// One step's result (Gymnasium style).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepOutput {
+    /// The observation for the next action.
+    pub observation: [f32; OBSERVATION_LEN],
+    /// Reward of this step.
+    pub reward: f64,
+    /// Ended by success or failure.
+    pub terminated: bool,
+    /// Ended by the step limit.
+    pub truncated: bool,
+    /// Details.
+    pub info: StepInfo,
+}
+
+/// The simulated tracker: projection, noise, latency, dropped frames.
+#[derive(Debug, Clone)]
+struct Tracker {
+    carm: CArm,
+    noise_mm: f64,
+    latency: usize,
+    drop_probability: f64,
+    buffer: VecDeque<[[f64; 2]; 3]>,
+    last: Option<[[f64; 2]; 3]>,
+    rng: ChaCha8Rng,
+}
+
+impl Tracker {
+    fn observe(&mut self, points: &[V3; 3]) -> [[f64; 2]; 3] {
+        let mut frame = points.map(|p| self.carm.project(p));
+        if self.noise_mm > 0.0 {
+            for p in &mut frame {
+                p[0] += self.noise_mm * normal(&mut self.rng);
+                p[1] += self.noise_mm * normal(&mut self.rng);
+            }
+        }
+        self.buffer.push_back(frame);
+        while self.buffer.len() > self.latency + 1 {
+            self.buffer.pop_front();
+        }
+        let delayed = self.buffer[0];
+        let dropped =
+            self.drop_probability > 0.0 && self.rng.random::<f64>() < self.drop_probability;
+        let out = match (dropped, self.last) {
+            (true, Some(last)) => last,
+            _ => delayed,
+        };
+        self.last = Some(out);
+        out
+    }
+}
+
+struct Episode {
+    task: Task,
+    seed: u64,
+    world: Arc<World>,
+    sim: Simulator<TubeNetwork>,
+    tracker: Tracker,
+    localiser: Localiser,
+    tsm: Tsm,
+    /// The HM plan's machine, used only to say which sub-task's part of the route the true tip
+    /// is in (also in SA mode, whose own plan has one stage).
+    regions: Tsm,
+    stage_tasks: Vec<SubTask>,
+    final_target: Target,
+    observation: ObservationBuilder,
+    decision: Decision,
+    steps: u32,
+    initial_path_mm: f64,
+    remaining_path_mm: f64,
+    max_wall_force_n: f64,
+    agreeing_steps: u32,
+    switches: u32,
+    end: Option<EpisodeEnd>,
+    last_tracked: [[f64; 2]; 3],
+}
+
+/// The navigation environment of one anatomy.
+pub struct NavEnv {
+    options: EnvOptions,
+    base: Arc<World>,
+    /// Start states by (start region, point index), valid while physics is not randomised.
+    start_cache: BTreeMap<(String, usize), SimState>,
+    episode: Option<Episode>,
+}
+
+impl std::fmt::Debug for NavEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NavEnv")
+            .field("anatomy", &self.base.tree.name())
+            .field("cached_start_states", &self.start_cache.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl NavEnv {
+    /// An environment on `tree` with `options`.
+    pub fn new(tree: VesselTree, options: EnvOptions) -> Result<Self, NavError> {
+        let r = &options.randomisation;
+        let check = |field, value: f64, ok: bool| {
+            if ok && value.is_finite() {
+                Ok(())
+            } else {
+                Err(NavError::BadConfig {
+                    field,
+                    value,
+                    why: "out of range",
+                })
+            }
+        };
+        check(
+            "tracking_noise_mm",
+            r.tracking_noise_mm,
+            r.tracking_noise_mm >= 0.0,
+        )?;
+        check(
+            "dropped_frame_probability",
+            r.dropped_frame_probability,
+            (0.0..1.0).contains(&r.dropped_frame_probability),
+        )?;
+        check(
+            "max_penetration_mm",
+            options.max_penetration_mm,
+            options.max_penetration_mm > 0.0,
+        )?;
+        for (field, range) in [
+            ("friction_range", r.friction_range),
+            ("stiffness_scale_range", r.stiffness_scale_range),
+        ] {
+            if let Some([lo, hi]) = range {
+                check(field, lo, lo >= 0.0 && hi >= lo && hi.is_finite())?;
+            }
+        }
+        let base = Arc::new(World::new(tree, &options.carm)?);
+        Ok(Self {
+            options,
+            base,
+            start_cache: BTreeMap::new(),
+            episode: None,
+        })
+    }
+
+    /// The options.
+    pub fn options(&self) -> &EnvOptions {
+        &self.options
+    }
+
+    /// Name of the (unaugmented) anatomy.
+    pub fn anatomy(&self) -> &str {
+        self.base.tree.name()
+    }
+
+    /// Number of cached start states.
+    pub fn cached_start_states(&self) -> usize {
+        self.start_cache.len()
+    }
+
+    /// Starts an episode of `task` drawn from `seed` (start point, targets, randomisation).
+    pub fn reset(&mut self, task: Task, seed: u64) -> Result<[f32; OBSERVATION_LEN], NavError> {
+        let o = &self.options;
+        let r = o.randomisation;
+        // Independent streams per purpose, so switching one option does not shift the others.
+        let stream =
+            |k: u64| ChaCha8Rng::seed_from_u64(seed ^ (k.wrapping_mul(0x9E37_79B9_7F4A_7C15)));
+        let world = if r.augment_anatomy {
+            let aug = Augmentation::draw(seed ^ 0xA116, &AugmentRanges::default());
+            let name = format!("{}-aug{seed}", self.base.tree.name());
+            let tree = aug
+                .apply(&self.base.tree, name)
+                .map_err(|e| NavError::Simulator {
+                    anatomy: self.anatomy().to_owned(),
+                    message: e.to_string(),
+                })?;
+            Arc::new(World::new(tree, &o.carm)?)
+        } else {
+            self.base.clone()
+        };
+        let spec = world.catalogue.episode(task, o.split, seed);
+        let mut physics = stream(1);
+        let mut params = o.sim;
+        if let Some([lo, hi]) = r.friction_range {
+            params.friction_coefficient = draw(&mut physics, lo, hi);
+        }
+        let mut devices = o.devices.clone();
+        if let Some([lo, hi]) = r.stiffness_scale_range {
+            let k = draw(&mut physics, lo, hi);
+            for d in [&mut devices.guidewire, &mut devices.catheter] {
+                d.stiffness.shaft_bending_stiffness_n_mm2 *= k;
+                d.stiffness.tip_bending_stiffness_n_mm2 *= k;
+            }
+        }
+        let mut sim = Simulator::new(world.network.clone(), devices, params);
+        let start_node = match &spec.start {
+            None => world.graph.insertion(),
+            Some(p) => {
+                let node = node_of(&world.graph, p)?;
+                let key = (
+                    spec.task.stages()[0]
+                        .start_region()
+                        .unwrap_or("")
+                        .to_owned(),
+                    p.index,
+                );
+                let cached = if r.physics_is_fixed() {
+                    self.start_cache.get(&key).cloned()
+                } else {
+                    None
+                };
+                let state = match cached {
+                    Some(s) => s,
+                    None => {
+                        let s = make_start_state(&mut sim, &world.graph, node, o)?;
+                        if r.physics_is_fixed() {
+                            self.start_cache.insert(key, s.clone());
+                        }
+                        s
+                    }
+                };
+                sim.restore(&state).map_err(|e| NavError::Simulator {
+                    anatomy: world.tree.name().to_owned(),
+                    message: format!("restoring the start state: {e}"),
+                })?;
+                node
+            }
+        };
+        let stage_tasks: Vec<SubTask> = task.stages().to_vec();
+        let targets: Vec<Target> = spec
+            .targets
+            .iter()
+            .map(|p| node_of(&world.graph, p).and_then(|n| target_at(&world, n, p)))
+            .collect::<Result<_, _>>()?;
+        let final_target = *targets.last().expect("every task has a stage");
+        let hm_stages: Vec<Stage> = stage_tasks
+            .iter()
+            .zip(&targets)
+            .map(|(s, t)| Stage {
+                name: s.name().to_owned(),
+                agent: s.index(),
+                target: *t,
+            })
+            .collect();
+        let tree_err = |source| NavError::Tree {
+            anatomy: world.tree.name().to_owned(),
+            source,
+        };
+        let hm_plan = Plan::new(&world.graph, hm_stages).map_err(tree_err)?;
+        let plan = match o.mode {
+            Mode::Hm => hm_plan.clone(),
+            Mode::Sa => Plan::new(
+                &world.graph,
+                vec![Stage {
+                    name: task.name().to_owned(),
+                    agent: 0,
+                    target: final_target,
+                }],
+            )
+            .map_err(tree_err)?,
+        };
+        let regions = Tsm::new(world.graph.clone(), hm_plan, o.tsm).map_err(tree_err)?;
+        let mut tsm = Tsm::new(world.graph.clone(), plan, o.tsm).map_err(tree_err)?;
+        let carm = o.carm;
+        let projection = move |p: &Point3<f64>| carm.project(v3(p));
+        let mut localiser =
+            Localiser::new(world.graph.clone(), &projection, o.localiser).map_err(tree_err)?;
+        localiser.reset(Some(start_node)).map_err(tree_err)?;
+        let mut tracker = Tracker {
+            carm,
+            noise_mm: r.tracking_noise_mm,
+            latency: r.tracking_latency_frames as usize,
+            drop_probability: r.dropped_frame_probability,
+            buffer: VecDeque::new(),
+            last: None,
+            rng: stream(2),
+        };
+        let tracked = tracker.observe(&sim.tracking_points());
+        let node = localiser.update(&tracked).node;
+        let decision = tsm.reset(node).map_err(tree_err)?;
+        let mut observation = ObservationBuilder::new(world.bounds);
+        let mut obs = [0.0; OBSERVATION_LEN];
+        observation.observe(
+            &tracked,
+            carm.project(v3(&decision.target.point_mm)),
+            &mut obs,
+        );
+        let truth = world.graph.nearest_node(&p3(sim.tracking_points()[0]));
+        let initial = world.graph.distance_mm(truth, final_target.node);
+        self.episode = Some(Episode {
+            task,
+            seed,
+            world,
+            sim,
+            tracker,
+            localiser,
+            tsm,
+            regions,
+            stage_tasks,
+            final_target,
+            observation,
+            decision,
+            steps: 0,
+            initial_path_mm: initial,
+            remaining_path_mm: initial,
+            max_wall_force_n: 0.0,
+            agreeing_steps: 0,
+            switches: 0,
+            end: None,
+            last_tracked: tracked,
+        });
+        Ok(obs)
+    }
+
+    /// Steps the running episode with `action` (wire translation, wire rotation, catheter
+    /// translation, catheter rotation; each in `[-1, 1]`, clamped).
+    pub fn step(&mut self, action: &[f32; 4]) -> Result<StepOutput, NavError> {
+        let o = &self.options;
+        let e = self.episode.as_mut().ok_or(NavError::NoEpisode)?;
+        if e.end.is_some() {
+            return Err(NavError::NoEpisode);
+        }
+        let mut failure = None;
+        let a = if action.iter().all(|x| x.is_finite()) {
+            action.map(|x| f64::from(x.clamp(-1.0, 1.0)))
+        } else {
+            failure = Some(Failure::Agent);
+            [0.0; 4]
+        };
+        let p = e.sim.params();
+        let (vmax, wmax) = (p.max_translation_mm_s, p.max_rotation_deg_s);
+        let report = e.sim.step(&Action {
+            guidewire: DeviceAction {
+                translation_mm_s: a[0] * vmax,
+                rotation_deg_s: a[1] * wmax,
+            },
+            catheter: DeviceAction {
+                translation_mm_s: a[2] * vmax,
+                rotation_deg_s: a[3] * wmax,
+            },
+        });
+        e.steps += 1;
+        let points = e.sim.tracking_points();
+        if !points.iter().all(|p| p.is_finite()) || !report.max_contact_force_n.is_finite() {
+            failure = failure.or(Some(Failure::Simulator));
+        } else if report.max_penetration_mm > o.max_penetration_mm {
+            failure = failure.or(Some(Failure::LeftTree));
+        }
+        let g = &e.world.graph;
+        let tip = p3(points[0]);
+        let truth = if tip.coords.iter().all(|c| c.is_finite()) {
+            g.nearest_node(&tip)
+        } else {
+            g.insertion()
+        };
+        let remaining = g.distance_mm(truth, e.final_target.node);
+        let reached = failure.is_none()
+            && target_reached(&tip, &e.final_target.point_mm, e.final_target.radius_mm);
+        let reward = o.reward.reward(e.remaining_path_mm, remaining, reached);
+        e.remaining_path_mm = remaining;
+        let force = if report.max_contact_force_n.is_finite() {
+            report.max_contact_force_n
+        } else {
+            0.0
+        };
+        e.max_wall_force_n = e.max_wall_force_n.max(force);
+        let tracked = if points.iter().all(|p| p.is_finite()) {
+            e.tracker.observe(&points)
+        } else {
+            e.last_tracked
+        };
+        e.last_tracked = tracked;
+        let loc = e.localiser.update(&tracked);
+        let tree_err = |source| NavError::Tree {
+            anatomy: e.world.tree.name().to_owned(),
+            source,
+        };
+        let decision = e.tsm.decide(loc.node).map_err(tree_err)?;
+        if decision.switch.is_some() {
+            e.switches += 1;
+        }
+        let agrees = g.distance_mm(loc.node, truth) <= g.node(truth).radius_mm.max(5.0);
+        if agrees {
+            e.agreeing_steps += 1;
+        }
+        e.observation.record_action(action);
+        let mut obs = [0.0; OBSERVATION_LEN];
+        e.observation.observe(
+            &tracked,
+            o.carm.project(v3(&decision.target.point_mm)),
+            &mut obs,
+        );
+        let end = episode_end(reached, failure, e.steps, o.limits);
+        e.end = end;
+        let last = e.stage_tasks.len() - 1;
+        let tip_stage = (0..last)
+            .find(|&k| !e.regions.reached(k, truth))
+            .unwrap_or(last);
+        let active = match o.mode {
+            Mode::Hm => e.stage_tasks[decision.stage],
+            Mode::Sa => e.stage_tasks[tip_stage],
+        };
+        let info = StepInfo {
+            step: e.steps,
+            remaining_path_mm: remaining,
+            path_ratio: if e.initial_path_mm > 0.0 {
+                remaining / e.initial_path_mm
+            } else {
+                0.0
+            },
+            wall_force_n: force,
+            max_wall_force_n: e.max_wall_force_n,
+            tip_region: e.stage_tasks[tip_stage],
+            active,
+            success: reached,
+            failure,
+            localisation_agrees: agrees,
+            decision: decision.clone(),
+            solver_status: report.status,
+        };
+        e.decision = decision;
+        Ok(StepOutput {
+            observation: obs,
+            reward,
+            terminated: end.is_some_and(EpisodeEnd::terminated),
+            truncated: end.is_some_and(EpisodeEnd::truncated),
+            info,
+        })
+    }
+
+    /// The expert's action for the running episode (it reads the 3-D state: privileged). It
+    /// aims at the TSM's current target, so in HM mode it follows the same stages as the agents.
+    pub fn act_expert(&self, expert: &mut Expert) -> Result<[f32; 4], NavError> {
+        let e = self.episode.as_ref().ok_or(NavError::NoEpisode)?;
+        Ok(expert.act(&privileged(&e.sim, &e.world.graph, e.decision.target.node)))
+    }
+
+    /// The current TSM decision.
+    pub fn decision(&self) -> Option<&Decision> {
+        self.episode.as_ref().map(|e| &e.decision)
+    }
+
+    /// The simulator of the running episode (read-only; for tests and tools).
+    pub fn simulator(&self) -> Option<&Simulator<TubeNetwork>> {
+        self.episode.as_ref().map(|e| &e.sim)
+    }
+
+    /// The record of the running (normally finished) episode.
+    pub fn record(&self) -> Result<EpisodeRecord, NavError> {
+        let e = self.episode.as_ref().ok_or(NavError::NoEpisode)?;
+        Ok(EpisodeRecord {
+            task: e.task.name().to_owned(),
+            anatomy: self.base.tree.name().to_owned(),
+            seed: e.seed,
+            end: e.end.unwrap_or(EpisodeEnd::Timeout),
+            steps: e.steps,
+            procedure_time_s: f64::from(e.steps) * e.sim.params().control_dt_s,
+            initial_path_mm: e.initial_path_mm,
+            remaining_path_mm: e.remaining_path_mm,
+            max_wall_force_n: e.max_wall_force_n,
+            switches: e.switches,
+            localisation_agreement: if e.steps > 0 {
+                f64::from(e.agreeing_steps) / f64::from(e.steps)
+            } else {
+                1.0
+            },
+        })
+    }
+}
+
+fn privileged<'a>(
+    sim: &Simulator<TubeNetwork>,
+    graph: &'a TreeGraph,
+    target: NodeId,
+) -> PrivilegedView<'a> {
+    let tip = p3(sim.tip_position(DeviceId::Guidewire));
+    let d = sim.tip_direction(DeviceId::Guidewire);
+    let ins = sim.state().insertion_mm;
+    PrivilegedView {
+        graph,
+        target,
+        wire_tip_mm: tip,
+        wire_direction: Vector3::new(d.x, d.y, d.z),
+        wire_node: if tip.coords.iter().all(|c| c.is_finite()) {
+            graph.nearest_node(&tip)
+        } else {
+            graph.insertion()
+        },
+        wire_inserted_mm: ins[0],
+        catheter_inserted_mm: ins[1],
+    }
+}
+
+/// Drives the expert from the insertion to `node` and returns the snapshot once the wire tip is
+/// inside the node's sphere; if the expert cannot get there within the step budget, places the
+/// devices along the centerline route instead (`Simulator::place_along`).
+fn make_start_state(
+    sim: &mut Simulator<TubeNetwork>,
+    graph: &TreeGraph,
+    node: NodeId,
+    o: &EnvOptions,
+) -> Result<SimState, NavError> {
+    let mut expert = Expert::new(o.expert);
+    let centre = graph.node(node).point_mm;
+    let radius = graph.node(node).radius_mm;
+    let vmax = sim.params().max_translation_mm_s;
+    let wmax = sim.params().max_rotation_deg_s;
+    for _ in 0..o.start_state_steps {
+        let a = expert.act(&privileged(sim, graph, node));
+        sim.step(&Action {
+            guidewire: DeviceAction {
+                translation_mm_s: f64::from(a[0]) * vmax,
+                rotation_deg_s: f64::from(a[1]) * wmax,
+            },
+            catheter: DeviceAction {
+                translation_mm_s: f64::from(a[2]) * vmax,
+                rotation_deg_s: f64::from(a[3]) * wmax,
+            },
+        });
+        let tip = p3(sim.tip_position(DeviceId::Guidewire));
+        if target_reached(&tip, &centre, radius) {
+            let mut s = sim.snapshot();
+            s.steps = 0;
+            return Ok(s);
+        }
+    }
+    // Fallback: the route's centerline from the insertion, wire at the node, catheter 40 mm behind.
+    let mut route = vec![node];
+    while let Some(p) = graph.proximal(*route.last().expect("non-empty")) {
+        route.push(p);
+    }
+    route.reverse();
+    let path: Vec<V3> = route.iter().map(|&n| v3(&graph.node(n).point_mm)).collect();
+    let depth = graph.depth_mm(node);
+    let fresh = Simulator::new(sim.lumen().clone(), sim.devices().clone(), *sim.params());
+    *sim = fresh;
+    sim.place_along(
+        &path,
+        [depth, (depth - o.expert.catheter_lag_mm).max(0.0)],
+        [0.0, 0.0],
+    );
+    let mut s = sim.snapshot();
+    s.steps = 0;
+    Ok(s)
+}
+
+fn node_of(graph: &TreeGraph, p: &RegionPoint) -> Result<NodeId, NavError> {
+    graph
+        .node_at(&p.branch, p.arc_mm)
+        .map_err(|source| NavError::Tree {
+            anatomy: String::new(),
+            source,
+        })
+}
+
+fn target_at(world: &World, node: NodeId, p: &RegionPoint) -> Result<Target, NavError> {
+    let mut t = Target::at_node(&world.graph, node).map_err(|source| NavError::Tree {
+        anatomy: world.tree.name().to_owned(),
+        source,
+    })?;
+    // The sphere sits exactly at the sampled point (the node is its 1 mm-grid neighbour).
+    t.point_mm = p.point_mm;
+    t.radius_mm = p.radius_mm;
+    Ok(t)
+}
+
+fn draw(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    if hi > lo {
+        rng.random_range(lo..=hi)
+    } else {
+        lo
+    }
+}
+
+/// Standard normal sample (Box-Muller; no distribution crate needed).
+fn normal(rng: &mut impl Rng) -> f64 {
+    let u1: f64 = rng.random::<f64>().max(1e-300);
+    let u2: f64 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+fn v3(p: &Point3<f64>) -> V3 {
+    V3::new(p.x, p.y, p.z)
+}
+
+fn v3v(p: &Vector3<f64>) -> V3 {
+    V3::new(p.x, p.y, p.z)
+}
+
+fn p3(p: V3) -> Point3<f64> {
+    Point3::new(p.x, p.y, p.z)
+}
