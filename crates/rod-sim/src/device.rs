@@ -1,0 +1,284 @@
+//! Device parameters (guidewire and guide catheter) and their TOML file format.
+//!
+//! The format is specified in `assets/devices/README.md`. Parsing is pure: it takes the text and
+//! a name for error messages (the caller reads the file), and every error names the file, the
+//! line and the field.
+
+use serde::{Deserialize, Serialize};
+
+/// Bending stiffness along one device.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stiffness {
+    /// Bending stiffness EI of the shaft, N mm^2.
+    pub shaft_bending_stiffness_n_mm2: f64,
+    /// Bending stiffness EI of the soft distal section, N mm^2.
+    pub tip_bending_stiffness_n_mm2: f64,
+    /// Length of the soft distal section measured from the tip, mm.
+    pub tip_section_length_mm: f64,
+    /// Length over which EI blends linearly from tip to shaft value, mm (proximal of the soft
+    /// section).
+    pub transition_length_mm: f64,
+}
+
+/// Shape of the distal tip in its unloaded state: a planar circular bend.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TipShape {
+    /// Total bend angle of the tip, degrees (0 for a straight tip; 180 for a J).
+    pub bend_angle_deg: f64,
+    /// Arc length of the bent section, mm.
+    pub bend_length_mm: f64,
+    /// Straight length between the distal end of the bend and the tip, mm.
+    pub distal_straight_mm: f64,
+}
+
+/// Node spacing for this device (the simulator uses the finer of the two devices at every point).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Discretisation {
+    /// Node spacing over the refined distal region, mm (at most 2 mm).
+    pub tip_spacing_mm: f64,
+    /// Length of the refined region measured from the tip, mm (must cover the bent section).
+    pub refined_length_mm: f64,
+    /// Node spacing along the shaft, mm (reached by a linear grading from the tip spacing).
+    pub shaft_spacing_mm: f64,
+}
+
+/// One device.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeviceParams {
+    /// Human-readable name.
+    pub name: String,
+    /// Usable length, mm (insertion is clipped at it).
+    pub length_mm: f64,
+    /// Outer diameter, mm (collision uses the outer device).
+    pub outer_diameter_mm: f64,
+    /// Inner (lumen) diameter, mm (0 for a wire).
+    pub inner_diameter_mm: f64,
+    /// Bending stiffness.
+    pub stiffness: Stiffness,
+    /// Tip shape.
+    pub tip_shape: TipShape,
+    /// Discretisation.
+    pub discretisation: Discretisation,
+}
+
+/// The two devices of a set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeviceSet {
+    /// Free text describing the set and its sources.
+    pub description: String,
+    /// The inner device.
+    pub guidewire: DeviceParams,
+    /// The outer device.
+    pub catheter: DeviceParams,
+}
+
+/// Which device.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub enum DeviceId {
+    /// The guidewire (inner device).
+    Guidewire = 0,
+    /// The guide catheter (outer device).
+    Catheter = 1,
+}
+
+impl DeviceId {
+    /// Both devices in index order.
+    pub const ALL: [DeviceId; 2] = [DeviceId::Guidewire, DeviceId::Catheter];
+
+    /// Array index (0 guidewire, 1 catheter).
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// A device file that could not be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{file}:{line}: {message}")]
+pub struct DeviceFileError {
+    /// File name as given by the caller.
+    pub file: String,
+    /// 1-based line of the problem (1 when the problem has no better location).
+    pub line: usize,
+    /// What is wrong.
+    pub message: String,
+}
+
+const PRESET_REALISTIC: &str = include_str!("../../../assets/devices/realistic.toml");
+const PRESET_PAPER: &str = include_str!("../../../assets/devices/paper.toml");
+
+/// Names of the built-in presets (the files in `assets/devices/`, compiled in).
+pub const PRESETS: [&str; 2] = ["realistic", "paper"];
+
+impl DeviceParams {
+    /// Outer radius, mm.
+    pub fn outer_radius_mm(&self) -> f64 {
+        0.5 * self.outer_diameter_mm
+    }
+
+    /// Bending stiffness at distance `from_tip_mm` behind the tip, N mm^2.
+    pub fn bending_stiffness_at(&self, from_tip_mm: f64) -> f64 {
+        let st = &self.stiffness;
+        let u = from_tip_mm.max(0.0);
+        if u <= st.tip_section_length_mm {
+            st.tip_bending_stiffness_n_mm2
+        } else if u >= st.tip_section_length_mm + st.transition_length_mm || st.transition_length_mm <= 0.0 {
+            st.shaft_bending_stiffness_n_mm2
+        } else {
+            let t = (u - st.tip_section_length_mm) / st.transition_length_mm;
+            st.tip_bending_stiffness_n_mm2 + (st.shaft_bending_stiffness_n_mm2 - st.tip_bending_stiffness_n_mm2) * t
+        }
+    }
+
+    /// Rest turning angle (rad) of the material between `from_tip_a_mm <= from_tip_b_mm`
+    /// (distances behind the tip): the bend curvature integrated over the overlap with the bent
+    /// section.
+    pub fn rest_turn_between(&self, from_tip_a_mm: f64, from_tip_b_mm: f64) -> f64 {
+        let ts = &self.tip_shape;
+        if ts.bend_length_mm <= 0.0 || ts.bend_angle_deg == 0.0 {
+            return 0.0;
+        }
+        let lo = ts.distal_straight_mm;
+        let hi = ts.distal_straight_mm + ts.bend_length_mm;
+        let overlap = (from_tip_b_mm.min(hi) - from_tip_a_mm.max(lo)).max(0.0);
+        ts.bend_angle_deg.to_radians() / ts.bend_length_mm * overlap
+    }
+
+    /// Target node spacing at distance `from_tip_mm` (either side) of this device's tip, mm.
+    pub fn spacing_at(&self, from_tip_mm: f64) -> f64 {
+        let d = &self.discretisation;
+        let u = from_tip_mm.abs();
+        if u <= d.refined_length_mm {
+            d.tip_spacing_mm
+        } else {
+            (d.tip_spacing_mm + (u - d.refined_length_mm) * 0.5).min(d.shaft_spacing_mm)
+        }
+    }
+
+    fn validate(&self) -> Result<(), (String, String)> {
+        let pos = |name: &str, v: f64| -> Result<(), (String, String)> {
+            if v.is_finite() && v > 0.0 { Ok(()) } else { Err((name.to_string(), format!("`{name}` must be a positive number, got {v}"))) }
+        };
+        let nonneg = |name: &str, v: f64| -> Result<(), (String, String)> {
+            if v.is_finite() && v >= 0.0 { Ok(()) } else { Err((name.to_string(), format!("`{name}` must be >= 0, got {v}"))) }
+        };
+        pos("length_mm", self.length_mm)?;
+        pos("outer_diameter_mm", self.outer_diameter_mm)?;
+        nonneg("inner_diameter_mm", self.inner_diameter_mm)?;
+        if self.inner_diameter_mm >= self.outer_diameter_mm {
+            return Err(("inner_diameter_mm".into(), format!("`inner_diameter_mm` ({}) must be smaller than `outer_diameter_mm` ({})", self.inner_diameter_mm, self.outer_diameter_mm)));
+        }
+        let st = &self.stiffness;
+        pos("shaft_bending_stiffness_n_mm2", st.shaft_bending_stiffness_n_mm2)?;
+        pos("tip_bending_stiffness_n_mm2", st.tip_bending_stiffness_n_mm2)?;
+        nonneg("tip_section_length_mm", st.tip_section_length_mm)?;
+        nonneg("transition_length_mm", st.transition_length_mm)?;
+        let ts = &self.tip_shape;
+        if !(ts.bend_angle_deg.is_finite() && ts.bend_angle_deg.abs() <= 270.0) {
+            return Err(("bend_angle_deg".into(), format!("`bend_angle_deg` must be within [-270, 270], got {}", ts.bend_angle_deg)));
+        }
+        nonneg("bend_length_mm", ts.bend_length_mm)?;
+        nonneg("distal_straight_mm", ts.distal_straight_mm)?;
+        let d = &self.discretisation;
+        pos("tip_spacing_mm", d.tip_spacing_mm)?;
+        if d.tip_spacing_mm > 2.0 {
+            return Err(("tip_spacing_mm".into(), format!("`tip_spacing_mm` must be <= 2 mm (the bent tip must be resolved finely), got {}", d.tip_spacing_mm)));
+        }
+        if d.tip_spacing_mm < 0.2 {
+            return Err(("tip_spacing_mm".into(), format!("`tip_spacing_mm` must be >= 0.2 mm, got {}", d.tip_spacing_mm)));
+        }
+        pos("refined_length_mm", d.refined_length_mm)?;
+        if d.refined_length_mm < ts.distal_straight_mm + ts.bend_length_mm {
+            return Err(("refined_length_mm".into(), format!("`refined_length_mm` ({}) must cover the bent tip (distal_straight_mm + bend_length_mm = {})", d.refined_length_mm, ts.distal_straight_mm + ts.bend_length_mm)));
+        }
+        pos("shaft_spacing_mm", d.shaft_spacing_mm)?;
+        if d.shaft_spacing_mm < d.tip_spacing_mm {
+            return Err(("shaft_spacing_mm".into(), format!("`shaft_spacing_mm` ({}) must be >= `tip_spacing_mm` ({})", d.shaft_spacing_mm, d.tip_spacing_mm)));
+        }
+        Ok(())
+    }
+}
+
+/// 1-based line of byte offset `pos` in `text`.
+fn line_of_offset(text: &str, pos: usize) -> usize {
+    1 + text.as_bytes()[..pos.min(text.len())].iter().filter(|&&b| b == b'\n').count()
+}
+
+/// Line of `key = ...` inside the table whose header starts with `[table` (first match), or the
+/// header's line, or 1.
+fn line_of_key(text: &str, table: &str, key: &str) -> usize {
+    let header = format!("[{table}");
+    let mut in_table = false;
+    let mut header_line = 1;
+    for (i, raw) in text.lines().enumerate() {
+        let line = raw.trim();
+        if line.starts_with('[') {
+            in_table = line.starts_with(&header);
+            if in_table && header_line == 1 {
+                header_line = i + 1;
+            }
+            continue;
+        }
+        if in_table {
+            if let Some(rest) = line.strip_prefix(key)
+                && rest.trim_start().starts_with('=')
+            {
+                return i + 1;
+            }
+        }
+    }
+    header_line
+}
+
+impl DeviceSet {
+    /// Parses and validates a device file. `file` is only used in error messages.
+    pub fn from_toml_str(text: &str, file: &str) -> Result<DeviceSet, DeviceFileError> {
+        let set: DeviceSet = toml::from_str(text).map_err(|e| DeviceFileError {
+            file: file.to_string(),
+            line: e.span().map(|s| line_of_offset(text, s.start)).unwrap_or(1),
+            message: e.message().to_string(),
+        })?;
+        for (table, dev) in [("guidewire", &set.guidewire), ("catheter", &set.catheter)] {
+            if let Err((key, message)) = dev.validate() {
+                return Err(DeviceFileError {
+                    file: file.to_string(),
+                    line: line_of_key(text, table, &key),
+                    message: format!("{table}: {message}"),
+                });
+            }
+        }
+        if set.guidewire.outer_diameter_mm > set.catheter.inner_diameter_mm {
+            return Err(DeviceFileError {
+                file: file.to_string(),
+                line: line_of_key(text, "catheter", "inner_diameter_mm"),
+                message: format!(
+                    "catheter: `inner_diameter_mm` ({}) must fit the guidewire's `outer_diameter_mm` ({})",
+                    set.catheter.inner_diameter_mm, set.guidewire.outer_diameter_mm
+                ),
+            });
+        }
+        Ok(set)
+    }
+
+    /// A built-in preset by name (`realistic` or `paper`).
+    pub fn preset(name: &str) -> Option<DeviceSet> {
+        let text = match name {
+            "realistic" => PRESET_REALISTIC,
+            "paper" => PRESET_PAPER,
+            _ => return None,
+        };
+        Some(DeviceSet::from_toml_str(text, name).expect("shipped presets are valid (tested)"))
+    }
+
+    /// The device with this id.
+    pub fn get(&self, id: DeviceId) -> &DeviceParams {
+        match id {
+            DeviceId::Guidewire => &self.guidewire,
+            DeviceId::Catheter => &self.catheter,
+        }
+    }
+}

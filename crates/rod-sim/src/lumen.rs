@@ -1,0 +1,421 @@
+//! The vessel lumen as the contact model sees it.
+//!
+//! The solver needs one thing from the anatomy: for a device node at `p`, the centerline point
+//! of the vessel piece that contains `p` best (largest clearance `radius - distance`, which makes
+//! the lumen the *union* of the tapered tubes, bifurcations included), its tangent and its lumen
+//! radius. The query starts from a hint (the node's segment at the previous step) so the physics
+//! loop does a local search, not a global one.
+//!
+//! Implementations: [`FreeSpace`] (no wall, for cantilever tests), [`CurvedTube`] (a straight
+//! lead-in, a circular bend, a straight lead-out, computed analytically) and [`TubeNetwork`]
+//! (a tree of polyline tubes with per-point radii, built from a `vessel_tree::VesselTree` or by
+//! hand, e.g. a Y bifurcation).
+
+use crate::v3::V3;
+use serde::{Deserialize, Serialize};
+
+/// Where a node was found last time: the starting point of the next local search.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct LumenHint {
+    /// Branch index (implementation-defined).
+    pub branch: u32,
+    /// Segment index within the branch (implementation-defined).
+    pub segment: u32,
+}
+
+/// Answer of a lumen query.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LumenHit {
+    /// Closest point on the chosen centerline piece, mm.
+    pub center: V3,
+    /// Unit centerline tangent there, or zero at a closed end (the constraint is then a ball
+    /// around `center` instead of a cylinder).
+    pub tangent: V3,
+    /// Lumen radius at `center`, mm (`f64::INFINITY` for free space).
+    pub radius_mm: f64,
+    /// Where this point was found (feed it back as the next hint).
+    pub hint: LumenHint,
+}
+
+impl LumenHit {
+    /// Distance of `p` from the centerline piece, measured perpendicular to the tangent
+    /// (the cylinder the solver linearises with), mm.
+    pub fn radial_distance(&self, p: V3) -> f64 {
+        let w = p - self.center;
+        (w - self.tangent * self.tangent.dot(w)).norm()
+    }
+
+    /// Clearance `radius - |p - center|` (negative when `p` is outside this piece), mm.
+    pub fn clearance(&self, p: V3) -> f64 {
+        self.radius_mm - (p - self.center).norm()
+    }
+}
+
+/// Device entry point of a lumen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Entry {
+    /// Entry point, mm.
+    pub point: V3,
+    /// Unit direction of insertion (into the lumen).
+    pub direction: V3,
+    /// Lumen hint at the entry point.
+    pub hint: LumenHint,
+}
+
+/// What the contact model needs from an anatomy. Implementations must be deterministic pure
+/// functions of their arguments.
+pub trait Lumen {
+    /// Centerline point of the piece that contains `p` best, searching locally from `hint`.
+    fn query(&self, p: V3, hint: LumenHint) -> LumenHit;
+    /// Where devices enter.
+    fn entry(&self) -> Entry;
+}
+
+impl<T: Lumen + ?Sized> Lumen for &T {
+    fn query(&self, p: V3, hint: LumenHint) -> LumenHit {
+        (**self).query(p, hint)
+    }
+    fn entry(&self) -> Entry {
+        (**self).entry()
+    }
+}
+
+/// No wall at all: every query reports an infinite radius. Entry at the origin along +x.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FreeSpace {
+    /// Entry point (the clamp of a cantilever).
+    pub entry_point: V3,
+    /// Entry direction (unit).
+    pub entry_direction: V3,
+}
+
+impl Lumen for FreeSpace {
+    fn query(&self, p: V3, hint: LumenHint) -> LumenHit {
+        LumenHit { center: p, tangent: V3::ZERO, radius_mm: f64::INFINITY, hint }
+    }
+    fn entry(&self) -> Entry {
+        Entry { point: self.entry_point, direction: self.entry_direction, hint: LumenHint::default() }
+    }
+}
+
+/// A tube of constant radius: straight lead-in along +z from the origin, a circular bend of
+/// centerline radius `bend_radius_mm` turning towards +x by `bend_angle_rad`, then a straight
+/// lead-out. All closest points are computed in closed form (no polyline approximation), so it
+/// serves as an independent geometry for tests and the Clarabel oracle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CurvedTube {
+    /// Length of the straight lead-in, mm.
+    pub lead_in_mm: f64,
+    /// Centerline radius of the bend, mm.
+    pub bend_radius_mm: f64,
+    /// Bend angle, rad (0..pi).
+    pub bend_angle_rad: f64,
+    /// Length of the straight lead-out, mm.
+    pub lead_out_mm: f64,
+    /// Lumen radius, mm.
+    pub radius_mm: f64,
+}
+
+impl CurvedTube {
+    fn arc_center(&self) -> V3 {
+        V3::new(self.bend_radius_mm, 0.0, self.lead_in_mm)
+    }
+
+    /// Centerline point at arc length `s` from the origin (clamped to the tube).
+    pub fn point_at(&self, s: f64) -> V3 {
+        let arc = self.bend_radius_mm * self.bend_angle_rad;
+        if s <= self.lead_in_mm {
+            V3::new(0.0, 0.0, s.max(0.0))
+        } else if s <= self.lead_in_mm + arc {
+            let phi = (s - self.lead_in_mm) / self.bend_radius_mm;
+            self.arc_center() + V3::new(-phi.cos(), 0.0, phi.sin()) * self.bend_radius_mm
+        } else {
+            let th = self.bend_angle_rad;
+            let end = self.arc_center() + V3::new(-th.cos(), 0.0, th.sin()) * self.bend_radius_mm;
+            let d = (s - self.lead_in_mm - arc).min(self.lead_out_mm);
+            end + V3::new(th.sin(), 0.0, th.cos()) * d
+        }
+    }
+
+    /// Total centerline length, mm.
+    pub fn length_mm(&self) -> f64 {
+        self.lead_in_mm + self.bend_radius_mm * self.bend_angle_rad + self.lead_out_mm
+    }
+}
+
+impl Lumen for CurvedTube {
+    fn query(&self, p: V3, _hint: LumenHint) -> LumenHit {
+        // Lead-in.
+        let z = p.z.clamp(0.0, self.lead_in_mm);
+        let mut best = LumenHit {
+            center: V3::new(0.0, 0.0, z),
+            tangent: if p.z < 0.0 { V3::ZERO } else { V3::new(0.0, 0.0, 1.0) },
+            radius_mm: self.radius_mm,
+            hint: LumenHint { branch: 0, segment: 0 },
+        };
+        let mut best_d = (p - best.center).norm();
+        // Bend.
+        let c = self.arc_center();
+        let q = p - c;
+        let phi = q.z.atan2(-q.x).clamp(0.0, self.bend_angle_rad);
+        let cp = c + V3::new(-phi.cos(), 0.0, phi.sin()) * self.bend_radius_mm;
+        let d = (p - cp).norm();
+        if d < best_d {
+            best_d = d;
+            best = LumenHit {
+                center: cp,
+                tangent: V3::new(phi.sin(), 0.0, phi.cos()),
+                radius_mm: self.radius_mm,
+                hint: LumenHint { branch: 0, segment: 1 },
+            };
+        }
+        // Lead-out.
+        let th = self.bend_angle_rad;
+        let a = c + V3::new(-th.cos(), 0.0, th.sin()) * self.bend_radius_mm;
+        let t = V3::new(th.sin(), 0.0, th.cos());
+        let u = (p - a).dot(t);
+        let uc = u.clamp(0.0, self.lead_out_mm);
+        let cp = a + t * uc;
+        let d = (p - cp).norm();
+        if d < best_d {
+            best = LumenHit {
+                center: cp,
+                tangent: if u > self.lead_out_mm { V3::ZERO } else { t },
+                radius_mm: self.radius_mm,
+                hint: LumenHint { branch: 0, segment: 2 },
+            };
+        }
+        best
+    }
+
+    fn entry(&self) -> Entry {
+        Entry {
+            point: V3::ZERO,
+            direction: V3::new(0.0, 0.0, 1.0),
+            hint: LumenHint { branch: 0, segment: 0 },
+        }
+    }
+}
+
+/// One branch of a [`TubeNetwork`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct TubeBranch {
+    /// Name (for diagnostics).
+    pub name: String,
+    /// Centerline points, proximal to distal, mm.
+    pub points: Vec<V3>,
+    /// Lumen radius at each point, mm.
+    pub radii: Vec<f64>,
+    /// Parent branch and the parent segment nearest to this branch's first point.
+    pub parent: Option<(u32, u32)>,
+}
+
+/// A tree of polyline tubes (tapered between points); the lumen is the union of all segment
+/// capsules. Local search visits the hint's segment window, the parent around the take-off and
+/// children whose take-off lies in the window, then re-centres on the best segment a few times;
+/// if the node is still far outside, a global scan (in fixed order) takes over.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TubeNetwork {
+    branches: Vec<TubeBranch>,
+    /// children[b] = (child branch, parent segment of its take-off), in branch order.
+    children: Vec<Vec<(u32, u32)>>,
+    entry: Entry,
+    /// Leaf branches: their last point is a closed end.
+    is_leaf: Vec<bool>,
+}
+
+/// Half width of the local search window, segments.
+const WINDOW: i64 = 4;
+
+/// Why a tube network could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NetworkError {
+    /// A branch has fewer than two points or mismatched radii.
+    #[error("branch `{name}`: needs >= 2 points and one radius per point (got {points} points, {radii} radii)")]
+    BadBranch {
+        /// Branch name.
+        name: String,
+        /// Number of points.
+        points: usize,
+        /// Number of radii.
+        radii: usize,
+    },
+    /// A parent name does not exist or comes after its child.
+    #[error("branch `{name}`: parent `{parent}` not found before it")]
+    UnknownParent {
+        /// Branch name.
+        name: String,
+        /// Parent name.
+        parent: String,
+    },
+    /// The network has no branches.
+    #[error("the network has no branches")]
+    Empty,
+}
+
+impl TubeNetwork {
+    /// Builds a network from branches given as (name, parent name, points, radii), parents
+    /// first, and the entry point and direction. The take-off segment of each child is the
+    /// parent segment nearest to the child's first point.
+    pub fn new(
+        branches: Vec<(String, Option<String>, Vec<V3>, Vec<f64>)>,
+        entry_point: V3,
+        entry_direction: V3,
+    ) -> Result<TubeNetwork, NetworkError> {
+        if branches.is_empty() {
+            return Err(NetworkError::Empty);
+        }
+        let mut out: Vec<TubeBranch> = Vec::with_capacity(branches.len());
+        for (name, parent, points, radii) in branches {
+            if points.len() < 2 || points.len() != radii.len() {
+                return Err(NetworkError::BadBranch { name, points: points.len(), radii: radii.len() });
+            }
+            let parent_ref = match parent {
+                None => None,
+                Some(pn) => {
+                    let Some(pi) = out.iter().position(|b| b.name == pn) else {
+                        return Err(NetworkError::UnknownParent { name, parent: pn });
+                    };
+                    let seg = nearest_segment(&out[pi], points[0]).0;
+                    Some((pi as u32, seg as u32))
+                }
+            };
+            out.push(TubeBranch { name, points, radii, parent: parent_ref });
+        }
+        let mut children = vec![Vec::new(); out.len()];
+        for (i, b) in out.iter().enumerate() {
+            if let Some((p, seg)) = b.parent {
+                children[p as usize].push((i as u32, seg));
+            }
+        }
+        let is_leaf = children.iter().map(|c| c.is_empty()).collect();
+        let mut net = TubeNetwork {
+            branches: out,
+            children,
+            entry: Entry { point: entry_point, direction: entry_direction.normalized_or(V3::new(0.0, 0.0, 1.0)), hint: LumenHint::default() },
+            is_leaf,
+        };
+        net.entry.hint = net.global(entry_point).hint;
+        Ok(net)
+    }
+
+    /// The branches.
+    pub fn branches(&self) -> &[TubeBranch] {
+        &self.branches
+    }
+
+    /// Index of the branch called `name`.
+    pub fn branch_index(&self, name: &str) -> Option<usize> {
+        self.branches.iter().position(|b| b.name == name)
+    }
+
+    fn segment_hit(&self, b: usize, s: usize, p: V3) -> (LumenHit, f64) {
+        let br = &self.branches[b];
+        let a = br.points[s];
+        let e = br.points[s + 1] - a;
+        let len2 = e.norm2();
+        let raw = if len2 > 0.0 { (p - a).dot(e) / len2 } else { 0.0 };
+        let t = raw.clamp(0.0, 1.0);
+        let c = a + e * t;
+        let r = br.radii[s] + (br.radii[s + 1] - br.radii[s]) * t;
+        let tangent = e.normalized_or(V3::new(0.0, 0.0, 1.0));
+        let closed = (raw < 0.0 && s == 0 && br.parent.is_none())
+            || (raw > 1.0 && s + 2 == br.points.len() && self.is_leaf[b]);
+        let hit = LumenHit {
+            center: c,
+            tangent: if closed { V3::ZERO } else { tangent },
+            radius_mm: r,
+            hint: LumenHint { branch: b as u32, segment: s as u32 },
+        };
+        let clearance = r - (p - c).norm();
+        (hit, clearance)
+    }
+
+    fn scan_window(&self, b: usize, center: i64, p: V3, best: &mut Option<(LumenHit, f64)>) {
+        let nseg = self.branches[b].points.len() as i64 - 1;
+        let lo = (center - WINDOW).max(0);
+        let hi = (center + WINDOW).min(nseg - 1);
+        for s in lo..=hi {
+            let (h, c) = self.segment_hit(b, s as usize, p);
+            if best.as_ref().is_none_or(|(_, bc)| c > *bc) {
+                *best = Some((h, c));
+            }
+        }
+    }
+
+    fn local(&self, p: V3, hint: LumenHint) -> (LumenHit, f64) {
+        let mut best: Option<(LumenHit, f64)> = None;
+        let b = (hint.branch as usize).min(self.branches.len() - 1);
+        let nseg = self.branches[b].points.len() as i64 - 1;
+        let seg = (hint.segment as i64).min(nseg - 1);
+        self.scan_window(b, seg, p, &mut best);
+        if let Some((pb, ps)) = self.branches[b].parent
+            && seg <= WINDOW
+        {
+            self.scan_window(pb as usize, ps as i64, p, &mut best);
+        }
+        for &(child, ps) in &self.children[b] {
+            if (ps as i64 - seg).abs() <= WINDOW + 1 {
+                self.scan_window(child as usize, 0, p, &mut best);
+            }
+        }
+        best.expect("windows are never empty")
+    }
+
+    fn global(&self, p: V3) -> LumenHit {
+        let mut best: Option<(LumenHit, f64)> = None;
+        for b in 0..self.branches.len() {
+            for s in 0..self.branches[b].points.len() - 1 {
+                let (h, c) = self.segment_hit(b, s, p);
+                if best.as_ref().is_none_or(|(_, bc)| c > *bc) {
+                    best = Some((h, c));
+                }
+            }
+        }
+        best.expect("network is never empty").0
+    }
+}
+
+fn nearest_segment(b: &TubeBranch, p: V3) -> (usize, f64) {
+    let mut best = (0usize, f64::INFINITY);
+    for s in 0..b.points.len() - 1 {
+        let a = b.points[s];
+        let e = b.points[s + 1] - a;
+        let len2 = e.norm2();
+        let t = if len2 > 0.0 { ((p - a).dot(e) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        let d = (p - (a + e * t)).norm();
+        if d < best.1 {
+            best = (s, d);
+        }
+    }
+    best
+}
+
+impl Lumen for TubeNetwork {
+    fn query(&self, p: V3, hint: LumenHint) -> LumenHit {
+        let (mut hit, mut clearance) = self.local(p, hint);
+        // Re-centre a few times so that a node that moved several segments is still found.
+        for _ in 0..4 {
+            if hit.hint == hint {
+                break;
+            }
+            let (h2, c2) = self.local(p, hit.hint);
+            if c2 <= clearance {
+                break;
+            }
+            hit = h2;
+            clearance = c2;
+        }
+        if clearance < -2.0 {
+            let g = self.global(p);
+            if g.clearance(p) > clearance {
+                return g;
+            }
+        }
+        hit
+    }
+
+    fn entry(&self) -> Entry {
+        self.entry
+    }
+}

@@ -1,0 +1,561 @@
+//! One quasi-static incremental-potential solve of a discrete rod in a lumen.
+//!
+//! Unknowns are the positions of the free nodes (3 per node). The energy minimised is
+//!
+//! ```text
+//! E(x) = sum_j K_j/2 |D_j(x) - b_j|^2                  bending (D_j = e_j/l_j - e_{j-1}/l_{j-1})
+//!      + sum_e k_e/2 (|e_e| - l_e)^2                   stretch (stiff penalty: near-inextensible)
+//!      + sum_i m_i/2 |x_i - xhat_i|^2                  inertia-like regulariser (m/h^2 folded in)
+//!      + sum_i k_c/2 max(0, |P_i (x_i - c_i)| - rho_i)^2   lumen wall (one cylinder or ball per node)
+//!      + sum_i mu N_i f_eps(|T_i (x_i - xhat_i)|)      lagged Coulomb friction (Huber-smoothed)
+//!      - sum_i F_i . x_i                               external loads
+//! ```
+//!
+//! `xhat_i` is where the material now at node `i` was at the end of the previous substep.
+//! The bending target `b_j` (rest curvature, expressed in the twist-free Bishop frame carried from
+//! the clamp and rotated by each device's proximal rotation), the lumen cylinders `(c_i, P_i,
+//! rho_i)` and the friction tangent planes `T_i` are lagged: recomputed from the current iterate
+//! at the start of every Newton iteration and frozen during its line search. Within an iteration
+//! the energy is therefore convex-or-projected, C1, and piecewise C2, and each Newton step solves a
+//! banded SPD system (half bandwidth 8) with [`BandedMatrix`].
+//!
+//! Every loop runs in a fixed order with a fixed cap, nothing uses `mul_add`, and a failure
+//! (indefinite matrix after shifting, line-search stall, iteration cap) is reported, not hidden.
+
+use crate::banded::BandedMatrix;
+use crate::lumen::{Lumen, LumenHint, LumenHit};
+use crate::v3::{V3, parallel_transport};
+use serde::{Deserialize, Serialize};
+
+/// Numerical settings of the rod solver. Defaults suit millimetre / newton units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverParams {
+    /// Newton iteration cap per substep.
+    pub max_iterations: u32,
+    /// Convergence: largest node displacement of the last Newton step, mm.
+    pub tolerance_mm: f64,
+    /// Stiffness `kappa` of the wall barrier `-kappa (g - g0)^2 ln(g / g0)`, N/mm^2 (the force
+    /// at half the activation distance is about `1.19 kappa g0`).
+    pub barrier_stiffness_n_per_mm2: f64,
+    /// Activation distance `g0` of the wall barrier: gaps below it feel the wall, mm.
+    pub barrier_distance_mm: f64,
+    /// Upper bound of the axial (stretch) penalty `EA`, N: element stiffness is `EA / l`.
+    pub axial_stiffness_n: f64,
+    /// The axial penalty is also capped at `ratio * EI / l^2`. Newton on a nearly inextensible
+    /// rod can rotate an element by only about `2 sqrt(EI / EA) / l` rad per iteration (the
+    /// linearised step stretches rotating edges), so tying `EA` to `EI / l^2` keeps every
+    /// element's rotation per iteration near `2 / sqrt(ratio)` rad while the axial strain under
+    /// the forces at play stays below about 1 %.
+    pub axial_to_bending_ratio: f64,
+    /// Largest node displacement allowed in one Newton step, mm (a trust region that keeps the
+    /// lagged contact cylinders meaningful).
+    pub max_step_mm: f64,
+    /// Friction smoothing: slip below this is treated as elastic stick, mm.
+    pub friction_smoothing_mm: f64,
+}
+
+impl Default for SolverParams {
+    fn default() -> Self {
+        SolverParams {
+            max_iterations: 12,
+            tolerance_mm: 1e-3,
+            barrier_stiffness_n_per_mm2: 2.0,
+            barrier_distance_mm: 0.1,
+            axial_stiffness_n: 2000.0,
+            axial_to_bending_ratio: 100.0,
+            max_step_mm: 3.0,
+            friction_smoothing_mm: 0.02,
+        }
+    }
+}
+
+/// How a solve ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SolveStatus {
+    /// The last Newton step was below the tolerance.
+    Converged,
+    /// The iteration cap was reached first (the state is the last iterate, still valid).
+    IterationLimit,
+    /// The line search found no decrease (the state is the last accepted iterate).
+    LineSearchStalled,
+    /// The iterate became unusable (non-finite or penetrating); the solver fell back to a safe
+    /// state (previous positions projected into the lumen).
+    Recovered,
+}
+
+impl SolveStatus {
+    /// Severity order used to combine substeps: the worst status wins.
+    pub fn severity(self) -> u8 {
+        match self {
+            SolveStatus::Converged => 0,
+            SolveStatus::IterationLimit => 1,
+            SolveStatus::LineSearchStalled => 2,
+            SolveStatus::Recovered => 3,
+        }
+    }
+}
+
+/// Outcome of one solve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolveInfo {
+    /// How it ended.
+    pub status: SolveStatus,
+    /// Newton iterations used.
+    pub iterations: u32,
+    /// Energy at the end (same lagged terms as the last iteration), N mm.
+    pub energy: f64,
+}
+
+/// Stretch stiffness of edge `e` of a problem, N/mm (what the proximal force is read from).
+pub fn stretch_stiffness(p: &RodProblem, e: usize) -> f64 {
+    edge_stiffness(p, e)
+}
+
+/// The data of one solve. Slices indexed by node (`len = nodes`), by edge (`nodes - 1`) or by
+/// vertex (`nodes`, ends unused).
+#[derive(Debug, Clone, Copy)]
+pub struct RodProblem<'a> {
+    /// Leading nodes held fixed (2 for a clamp: a ghost node behind the entry and the entry).
+    pub fixed: usize,
+    /// Rest length of each edge, mm.
+    pub rest_length: &'a [f64],
+    /// Bending stiffness `EI` at each vertex, N mm^2 (vertex j joins edges j-1 and j).
+    pub bending_stiffness: &'a [f64],
+    /// Rest turning of each vertex in the Bishop frame of edge j-1: (angle * cos, angle * sin),
+    /// rad, already combined over the devices present there.
+    pub rest_turn: &'a [(f64, f64)],
+    /// First Bishop frame vector on edge 0 (unit, perpendicular to edge 0).
+    pub frame_reference: V3,
+    /// Anchor of the regulariser and the friction slip: previous material positions, mm.
+    pub anchor: &'a [V3],
+    /// Regulariser stiffness per node, N/mm.
+    pub regulariser: &'a [f64],
+    /// Device outer radius per node, mm (the lumen allows `radius - device radius`).
+    pub device_radius: &'a [f64],
+    /// `mu * N` per node (lagged normal force times the friction coefficient), N.
+    pub friction_force: &'a [f64],
+    /// External force per node, N (empty slice: none).
+    pub external_force: &'a [V3],
+    /// Numerical settings.
+    pub params: &'a SolverParams,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Wall {
+    center: V3,
+    tangent: V3,
+    allowed: f64,
+    normal: V3,
+    finite: bool,
+}
+
+/// Reusable buffers of the rod solver (no allocation once sized).
+#[derive(Debug, Clone, Default)]
+pub struct RodSolver {
+    hessian: BandedMatrix,
+    gradient: Vec<f64>,
+    direction: Vec<f64>,
+    walls: Vec<Wall>,
+    targets: Vec<V3>,
+    trial: Vec<V3>,
+    frame: Vec<V3>,
+}
+
+/// Minimum lumen allowance (radius minus device radius), mm: a vessel narrower than the device
+/// still leaves the node a tiny ball instead of an infeasible constraint.
+pub const MIN_ALLOWANCE_MM: f64 = 0.02;
+
+const HALF_BANDWIDTH: usize = 8;
+
+/// The IPC log barrier `b(g) = -kappa (g - g0)^2 ln(g / g0)` for `0 < g < g0` (0 beyond, +inf
+/// at or below 0) and its first two derivatives. It is C2 at `g0`, convex, and infinite at the
+/// wall, so iterates that start inside stay inside.
+#[inline]
+pub fn barrier(p: &SolverParams, g: f64) -> (f64, f64, f64) {
+    let g0 = p.barrier_distance_mm;
+    let k = p.barrier_stiffness_n_per_mm2;
+    if g >= g0 {
+        return (0.0, 0.0, 0.0);
+    }
+    if !(g > 0.0) {
+        return (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY);
+    }
+    let dg = g - g0;
+    let ln = (g / g0).ln();
+    let e = -k * dg * dg * ln;
+    let d1 = -k * (2.0 * dg * ln + dg * dg / g);
+    let d2 = -k * (2.0 * ln + 4.0 * dg / g - dg * dg / (g * g));
+    (e, d1, d2)
+}
+
+/// Stretch stiffness of edge `e` (nodes e, e+1), N/mm.
+#[inline]
+fn edge_stiffness(p: &RodProblem, e: usize) -> f64 {
+    let l = p.rest_length[e];
+    let ei = p.bending_stiffness[e].max(p.bending_stiffness[e + 1]);
+    let ea = p.params.axial_stiffness_n.min(p.params.axial_to_bending_ratio * ei / (l * l));
+    ea.max(1e-9) / l
+}
+
+impl RodSolver {
+    /// Queries the lumen for each free node and freezes the wall cylinders.
+    fn update_walls<L: Lumen>(&mut self, p: &RodProblem, lumen: &L, x: &[V3], hints: &mut [LumenHint]) {
+        let n = x.len();
+        self.walls.resize(n, Wall::default());
+        for i in p.fixed..n {
+            let hit: LumenHit = lumen.query(x[i], hints[i]);
+            hints[i] = hit.hint;
+            let finite = hit.radius_mm.is_finite();
+            let allowed = if finite { (hit.radius_mm - p.device_radius[i]).max(MIN_ALLOWANCE_MM) } else { 0.0 };
+            let mut w = x[i] - hit.center;
+            w -= hit.tangent * hit.tangent.dot(w);
+            let normal = w.normalized_or(V3::ZERO);
+            // A node that the new query finds on or beyond the wall (it switched vessel pieces, or
+            // the previous cylinder over-approximated a corner) gets a slightly relaxed wall so the
+            // barrier stays finite; the barrier then pushes it back in.
+            let g0 = p.params.barrier_distance_mm;
+            let allowed = if finite { allowed.max(w.norm() + 0.25 * g0) } else { allowed };
+            self.walls[i] = Wall { center: hit.center, tangent: hit.tangent, allowed, normal, finite };
+        }
+    }
+
+    /// Recomputes the Bishop frames of the current iterate and the bending targets.
+    fn update_targets(&mut self, p: &RodProblem, x: &[V3]) {
+        let n = x.len();
+        self.targets.clear();
+        self.targets.resize(n, V3::ZERO);
+        self.frame.clear();
+        if n < 2 {
+            return;
+        }
+        let mut t_prev = (x[1] - x[0]).normalized_or(V3::new(0.0, 0.0, 1.0));
+        let mut u = p.frame_reference;
+        self.frame.push(u);
+        for e in 1..n - 1 {
+            let t = (x[e + 1] - x[e]).normalized_or(t_prev);
+            u = parallel_transport(u, t_prev, t);
+            u = (u - t * t.dot(u)).normalized_or(t.any_perpendicular());
+            self.frame.push(u);
+            t_prev = t;
+        }
+        let mut t_prev = (x[1] - x[0]).normalized_or(V3::new(0.0, 0.0, 1.0));
+        for j in 1..n - 1 {
+            let (a, b) = p.rest_turn[j];
+            let theta = (a * a + b * b).sqrt();
+            if theta > 1e-12 {
+                let u1 = self.frame[j - 1];
+                let u2 = t_prev.cross(u1);
+                let dir = (u1 * a + u2 * b) * (1.0 / theta);
+                self.targets[j] = t_prev * (theta.cos() - 1.0) + dir * theta.sin();
+            }
+            t_prev = (x[j + 1] - x[j]).normalized_or(t_prev);
+        }
+    }
+
+    /// Energy with the frozen lagged terms.
+    fn energy(&self, p: &RodProblem, x: &[V3]) -> f64 {
+        let n = x.len();
+        let mut e = 0.0;
+        for j in 1..n - 1 {
+            let k = p.bending_stiffness[j] / (0.5 * (p.rest_length[j - 1] + p.rest_length[j]));
+            if k == 0.0 {
+                continue;
+            }
+            let d = (x[j + 1] - x[j]) * (1.0 / p.rest_length[j]) - (x[j] - x[j - 1]) * (1.0 / p.rest_length[j - 1]) - self.targets[j];
+            e += 0.5 * k * d.norm2();
+        }
+        let first_edge = p.fixed.saturating_sub(1);
+        for ed in first_edge..n - 1 {
+            let l = p.rest_length[ed];
+            let k = edge_stiffness(p, ed);
+            let s = (x[ed + 1] - x[ed]).norm() - l;
+            e += 0.5 * k * s * s;
+        }
+        let eps = p.params.friction_smoothing_mm;
+        for i in p.fixed..n {
+            let dx = x[i] - p.anchor[i];
+            e += 0.5 * p.regulariser[i] * dx.norm2();
+            let w = &self.walls[i];
+            if w.finite {
+                let mut r = x[i] - w.center;
+                r -= w.tangent * w.tangent.dot(r);
+                let g = w.allowed - r.norm();
+                e += barrier(p.params, g).0;
+            }
+            let mu_n = p.friction_force[i];
+            if mu_n > 0.0 {
+                let y = dx - w.normal * w.normal.dot(dx);
+                let ny = y.norm();
+                e += mu_n * if ny < eps { 0.5 * ny * ny / eps } else { ny - 0.5 * eps };
+            }
+            if !p.external_force.is_empty() {
+                e -= p.external_force[i].dot(x[i]);
+            }
+        }
+        e
+    }
+
+    fn add_block(&mut self, fixed: usize, a: usize, b: usize, m: &[[f64; 3]; 3]) {
+        if a < fixed || b < fixed {
+            return;
+        }
+        let (ia, ib) = (3 * (a - fixed), 3 * (b - fixed));
+        for r in 0..3 {
+            for c in 0..3 {
+                if ia + r >= ib + c {
+                    self.hessian.add(ia + r, ib + c, m[r][c]);
+                } else if a != b {
+                    // Upper-triangle part of an off-diagonal block: mirrored by `add`.
+                    self.hessian.add(ia + r, ib + c, m[r][c]);
+                }
+            }
+        }
+    }
+
+    fn add_grad(&mut self, fixed: usize, a: usize, g: V3) {
+        if a < fixed {
+            return;
+        }
+        let i = 3 * (a - fixed);
+        self.gradient[i] += g.x;
+        self.gradient[i + 1] += g.y;
+        self.gradient[i + 2] += g.z;
+    }
+
+    /// Assembles gradient and (PSD-projected) Hessian at `x` with the frozen lagged terms.
+    fn assemble(&mut self, p: &RodProblem, x: &[V3]) {
+        let n = x.len();
+        let f = p.fixed;
+        let m = 3 * (n - f);
+        self.hessian.reset(m, HALF_BANDWIDTH);
+        self.gradient.clear();
+        self.gradient.resize(m, 0.0);
+        // Bending.
+        for j in 1..n - 1 {
+            let k = p.bending_stiffness[j] / (0.5 * (p.rest_length[j - 1] + p.rest_length[j]));
+            if k == 0.0 || j + 1 < f {
+                continue;
+            }
+            let (il0, il1) = (1.0 / p.rest_length[j - 1], 1.0 / p.rest_length[j]);
+            let d = (x[j + 1] - x[j]) * il1 - (x[j] - x[j - 1]) * il0 - self.targets[j];
+            let nodes = [j - 1, j, j + 1];
+            let c = [il0, -(il0 + il1), il1];
+            for a in 0..3 {
+                self.add_grad(f, nodes[a], d * (k * c[a]));
+                for b in 0..=a {
+                    let v = k * c[a] * c[b];
+                    let blk = [[v, 0.0, 0.0], [0.0, v, 0.0], [0.0, 0.0, v]];
+                    if a == b {
+                        self.add_block_diag(f, nodes[a], v);
+                    } else {
+                        self.add_block(f, nodes[a], nodes[b], &blk);
+                    }
+                }
+            }
+        }
+        // Stretch.
+        let first_edge = f.saturating_sub(1);
+        for ed in first_edge..n - 1 {
+            let l = p.rest_length[ed];
+            let k = edge_stiffness(p, ed);
+            let v = x[ed + 1] - x[ed];
+            let len = v.norm();
+            let nh = v.normalized_or(V3::new(0.0, 0.0, 1.0));
+            let force = k * (len - l);
+            self.add_grad(f, ed + 1, nh * force);
+            self.add_grad(f, ed, nh * (-force));
+            let lat = if len > l { 1.0 - l / len } else { 0.0 };
+            let mut blk = [[0.0; 3]; 3];
+            for r in 0..3 {
+                for c in 0..3 {
+                    let id = if r == c { 1.0 } else { 0.0 };
+                    blk[r][c] = k * (nh.get(r) * nh.get(c) + lat * (id - nh.get(r) * nh.get(c)));
+                }
+            }
+            self.add_block(f, ed, ed, &blk);
+            self.add_block(f, ed + 1, ed + 1, &blk);
+            let neg = blk.map(|row| row.map(|v| -v));
+            self.add_block(f, ed + 1, ed, &neg);
+        }
+        // Node terms.
+        let eps = p.params.friction_smoothing_mm;
+        for i in f..n {
+            let dx = x[i] - p.anchor[i];
+            self.add_grad(f, i, dx * p.regulariser[i]);
+            self.add_block_diag(f, i, p.regulariser[i]);
+            let w = self.walls[i];
+            if w.finite {
+                let mut r = x[i] - w.center;
+                r -= w.tangent * w.tangent.dot(r);
+                let d = r.norm();
+                let (_, db, ddb) = barrier(p.params, w.allowed - d);
+                if db != 0.0 && d > 0.0 {
+                    // E = b(g), g = allowed - |r|: grad = -b' n, Hess = b'' n n^T - b' (P - n n^T) / d.
+                    let nh = r * (1.0 / d);
+                    self.add_grad(f, i, nh * (-db));
+                    let mut blk = [[0.0; 3]; 3];
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            let pab = (if a == b { 1.0 } else { 0.0 }) - w.tangent.get(a) * w.tangent.get(b);
+                            let nn = nh.get(a) * nh.get(b);
+                            blk[a][b] = ddb * nn - db * (pab - nn) / d;
+                        }
+                    }
+                    self.add_block(f, i, i, &blk);
+                }
+            }
+            let mu_n = p.friction_force[i];
+            if mu_n > 0.0 {
+                let y = dx - w.normal * w.normal.dot(dx);
+                let ny = y.norm();
+                let mut blk = [[0.0; 3]; 3];
+                if ny < eps {
+                    self.add_grad(f, i, y * (mu_n / eps));
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            let pab = (if a == b { 1.0 } else { 0.0 }) - w.normal.get(a) * w.normal.get(b);
+                            blk[a][b] = mu_n / eps * pab;
+                        }
+                    }
+                } else {
+                    let yh = y * (1.0 / ny);
+                    self.add_grad(f, i, yh * mu_n);
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            let pab = (if a == b { 1.0 } else { 0.0 }) - w.normal.get(a) * w.normal.get(b);
+                            blk[a][b] = mu_n / ny * (pab - yh.get(a) * yh.get(b));
+                        }
+                    }
+                }
+                self.add_block(f, i, i, &blk);
+            }
+            if !p.external_force.is_empty() {
+                self.add_grad(f, i, -p.external_force[i]);
+            }
+        }
+    }
+
+    fn add_block_diag(&mut self, fixed: usize, a: usize, v: f64) {
+        if a < fixed {
+            return;
+        }
+        let ia = 3 * (a - fixed);
+        for r in 0..3 {
+            self.hessian.add(ia + r, ia + r, v);
+        }
+    }
+
+    /// Minimises the energy from the initial iterate `x` (fixed nodes already in place).
+    /// `hints` are the lumen hints per node, updated in place. Never produces non-finite
+    /// positions: on failure `x` is returned at its last finite iterate.
+    pub fn solve<L: Lumen>(&mut self, p: &RodProblem, lumen: &L, x: &mut [V3], hints: &mut [LumenHint]) -> SolveInfo {
+        let n = x.len();
+        if n <= p.fixed || n < 2 {
+            return SolveInfo { status: SolveStatus::Converged, iterations: 0, energy: 0.0 };
+        }
+        let m = 3 * (n - p.fixed);
+        let mut status = SolveStatus::IterationLimit;
+        let mut iterations = 0;
+        let mut energy = 0.0;
+        for _ in 0..p.params.max_iterations {
+            iterations += 1;
+            self.update_walls(p, lumen, x, hints);
+            self.update_targets(p, x);
+            self.assemble(p, x);
+            // Factorise, shifting the diagonal if rounding made it indefinite.
+            let base = self.hessian.clone();
+            let mut shift = 1e-10 * base.max_diagonal().max(1e-12);
+            let mut ok = self.hessian.cholesky_in_place().is_ok();
+            let mut tries = 0;
+            while !ok && tries < 6 {
+                self.hessian = base.clone();
+                self.hessian.add_diagonal(shift);
+                ok = self.hessian.cholesky_in_place().is_ok();
+                shift *= 100.0;
+                tries += 1;
+            }
+            if !ok {
+                status = SolveStatus::LineSearchStalled;
+                break;
+            }
+            self.direction.clear();
+            self.direction.extend(self.gradient.iter().map(|g| -g));
+            self.hessian.cholesky_solve(&mut self.direction);
+            if self.direction.iter().any(|v| !v.is_finite()) {
+                status = SolveStatus::LineSearchStalled;
+                break;
+            }
+            // Trust region on the node displacement.
+            let mut max_disp = 0.0f64;
+            for i in 0..m / 3 {
+                let d = V3::new(self.direction[3 * i], self.direction[3 * i + 1], self.direction[3 * i + 2]).norm();
+                max_disp = max_disp.max(d);
+            }
+            let mut scale = 1.0;
+            if max_disp > p.params.max_step_mm {
+                scale = p.params.max_step_mm / max_disp;
+            }
+            // Largest step that keeps every node strictly inside its frozen wall cylinder.
+            let mut alpha_max = scale;
+            for i in p.fixed..n {
+                let w = &self.walls[i];
+                if !w.finite {
+                    continue;
+                }
+                let k = 3 * (i - p.fixed);
+                let dv = V3::new(self.direction[k], self.direction[k + 1], self.direction[k + 2]);
+                let mut r = x[i] - w.center;
+                r -= w.tangent * w.tangent.dot(r);
+                let q = dv - w.tangent * w.tangent.dot(dv);
+                let qq = q.norm2();
+                if qq <= 0.0 {
+                    continue;
+                }
+                let rq = r.dot(q);
+                let c = r.norm2() - w.allowed * w.allowed;
+                let disc = rq * rq - qq * c;
+                if disc >= 0.0 {
+                    let root = (-rq + disc.sqrt()) / qq;
+                    if root > 0.0 {
+                        alpha_max = alpha_max.min(0.8 * root);
+                    }
+                }
+            }
+            let slope: f64 = self.gradient.iter().zip(&self.direction).map(|(g, d)| g * d).sum::<f64>() * scale;
+            let e0 = self.energy(p, x);
+            energy = e0;
+            if !(slope < 0.0) {
+                status = SolveStatus::Converged;
+                break;
+            }
+            let mut alpha = alpha_max;
+            let mut accepted = false;
+            self.trial.clear();
+            self.trial.extend_from_slice(x);
+            for _ in 0..12 {
+                for i in p.fixed..n {
+                    let k = 3 * (i - p.fixed);
+                    self.trial[i] = x[i] + V3::new(self.direction[k], self.direction[k + 1], self.direction[k + 2]) * alpha;
+                }
+                let e1 = self.energy(p, &self.trial);
+                if e1.is_finite() && e1 <= e0 + 1e-4 * (alpha / scale) * slope {
+                    accepted = true;
+                    energy = e1;
+                    break;
+                }
+                alpha *= 0.5;
+            }
+            if !accepted {
+                status = SolveStatus::LineSearchStalled;
+                break;
+            }
+            x.copy_from_slice(&self.trial);
+            if max_disp * alpha < p.params.tolerance_mm && alpha >= 0.5 * scale {
+                status = SolveStatus::Converged;
+                break;
+            }
+        }
+        SolveInfo { status, iterations, energy }
+    }
+}
