@@ -89,3 +89,58 @@ pub(crate) fn transport(v: &Vector3<f64>, from: &Vector3<f64>, to: &Vector3<f64>
     // Rodrigues' formula.
     v * cos + k.cross(v) * sin + k * (k.dot(v) * (1.0 - cos))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn closest_t_clamps_to_the_segment() {
+        let a = Point3::new(0.0, 0.0, 0.0);
+        let ab = Vector3::new(10.0, 0.0, 0.0);
+        let inv = 1.0 / ab.norm_squared();
+        assert_eq!(closest_t(&Point3::new(2.5, 3.0, 0.0), &a, &ab, inv), 0.25);
+        assert_eq!(closest_t(&Point3::new(-4.0, 1.0, 0.0), &a, &ab, inv), 0.0);
+        assert_eq!(closest_t(&Point3::new(14.0, 1.0, 0.0), &a, &ab, inv), 1.0);
+    }
+
+    #[test]
+    fn box_distances() {
+        let (min, max) = ([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]);
+        assert_eq!(dist2_point_aabb(&[0.5, 0.5, 0.5], &min, &max), 0.0);
+        assert_eq!(dist2_point_aabb(&[4.0, 0.5, -3.0], &min, &max), 9.0 + 9.0);
+        assert_eq!(
+            dist_aabb_aabb(&min, &max, &[4.0, 0.0, 0.0], &[5.0, 1.0, 1.0]),
+            3.0
+        );
+        assert_eq!(
+            dist_aabb_aabb(&min, &max, &[0.5, 0.5, 0.5], &[5.0, 1.0, 1.0]),
+            0.0
+        );
+    }
+
+    #[test]
+    fn transport_is_the_minimal_rotation() {
+        let x = Vector3::x();
+        let y = Vector3::y();
+        // Rotating the tangent x onto y about z carries the normal y onto -x and keeps z.
+        assert!((transport(&y, &x, &y) + x).norm() < 1e-12);
+        assert!((transport(&Vector3::z(), &x, &y) - Vector3::z()).norm() < 1e-12);
+        // Identity for equal tangents; a reversal keeps the normal perpendicular and unit.
+        assert_eq!(transport(&y, &x, &x), y);
+        let r = transport(&y, &x, &-x);
+        assert!((r.norm() - 1.0).abs() < 1e-12 && r.dot(&x).abs() < 1e-12);
+    }
+
+    #[test]
+    fn any_perpendicular_is_unit_and_perpendicular() {
+        for t in [
+            Vector3::x(),
+            Vector3::new(1.0, 2.0, 3.0).normalize(),
+            -Vector3::z(),
+        ] {
+            let n = any_perpendicular(&t);
+            assert!((n.norm() - 1.0).abs() < 1e-12 && n.dot(&t).abs() < 1e-12);
+        }
+    }
+}

@@ -108,10 +108,11 @@ pub(crate) struct Bvh {
     order: Vec<u32>,
 }
 
-/// Depth bound of the traversal stacks: the median split halves the segment count at each
-/// level, so the depth is about log2(n / LEAF_SIZE) + 1; 64 levels cover any tree that fits in
-/// memory.
-const STACK: usize = 64;
+/// Size of the traversal stacks. The traversal pops one node and pushes two, so it holds at most
+/// depth + 1 entries; the median split halves the segment count at each level, so the depth is
+/// ceil(log2(n / LEAF_SIZE)) + 1, and 48 entries cover 2^48 segments, more than fits in memory.
+/// Kept small because the stack is initialised on every query.
+const STACK: usize = 48;
 
 impl Bvh {
     pub(crate) fn build(segments: &[Segment]) -> Bvh {
@@ -492,5 +493,55 @@ impl VesselTree {
             arclength_mm,
         );
         SegmentRef { branch, segment: i }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    fn seg(a: [f64; 3], b: [f64; 3]) -> Segment {
+        let a = Point3::from(a);
+        let ab = Point3::from(b) - a;
+        Segment {
+            a,
+            ab,
+            inv_len2: 1.0 / ab.norm_squared(),
+            ra: 1.0,
+            dr: 0.0,
+            branch: 0,
+            index: 0,
+            s0: 0.0,
+            len: ab.norm(),
+        }
+    }
+
+    #[test]
+    fn segment_distance_cases() {
+        let s = seg([0.0, 0.0, 0.0], [10.0, 0.0, 0.0]);
+        // Crossing at right angles 3 mm apart.
+        let o = seg([5.0, -5.0, 3.0], [5.0, 5.0, 3.0]);
+        assert!((segment_distance(&s, &o) - 3.0).abs() < 1e-8);
+        // Parallel, offset 2 mm, overlapping.
+        let o = seg([2.0, 2.0, 0.0], [4.0, 2.0, 0.0]);
+        assert!((segment_distance(&s, &o) - 2.0).abs() < 1e-8);
+        // Collinear beyond the end: end to end distance.
+        let o = seg([13.0, 0.0, 0.0], [20.0, 0.0, 0.0]);
+        assert!((segment_distance(&s, &o) - 3.0).abs() < 1e-8);
+        // Skew, closest at an endpoint of one.
+        let o = seg([12.0, 4.0, 0.0], [12.0, 9.0, 0.0]);
+        let want: f64 = Vector3::new(2.0, 4.0, 0.0).norm();
+        assert!((segment_distance(&s, &o) - want).abs() < 1e-8);
+    }
+
+    #[test]
+    fn clearance_of_a_tapered_segment() {
+        let mut s = seg([0.0, 0.0, 0.0], [0.0, 0.0, 10.0]);
+        s.ra = 3.0;
+        s.dr = -2.0;
+        let (t, c) = clearance(&s, &Point3::new(0.5, 0.0, 5.0));
+        assert_eq!(t, 0.5);
+        assert!((c - 1.5).abs() < 1e-12);
     }
 }
