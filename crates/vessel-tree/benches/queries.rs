@@ -5,7 +5,7 @@
 //! it exists, and always the hand-made 21-branch tree of the tests.
 
 use std::hint::black_box;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Point3, Vector3};
@@ -65,6 +65,7 @@ fn bench_tree(c: &mut Criterion, label: &str, t: &VesselTree) {
         t.segment_count(),
         t.mean_neighbour_count()
     );
+    best_batch(label, &work, t);
     let mut g = c.benchmark_group(label);
     g.sample_size(20)
         .warm_up_time(Duration::from_millis(300))
@@ -98,6 +99,35 @@ fn bench_tree(c: &mut Criterion, label: &str, t: &VesselTree) {
         })
     });
     g.finish();
+}
+
+/// Per-query time of the fastest of 300 batches of 1024 queries. The minimum filters out
+/// preemption on a shared machine (criterion's mean does not), so it is the figure to compare
+/// across runs on the 2-core VM.
+fn best_batch(label: &str, work: &[(Point3<f64>, SegmentRef)], t: &VesselTree) {
+    fn time(
+        work: &[(Point3<f64>, SegmentRef)],
+        f: impl Fn(&Point3<f64>, SegmentRef) -> f64,
+    ) -> f64 {
+        let mut best = f64::INFINITY;
+        for _ in 0..300 {
+            let start = Instant::now();
+            let mut acc = 0.0;
+            for (p, h) in work {
+                acc += f(black_box(p), *h);
+            }
+            black_box(acc);
+            best = best.min(start.elapsed().as_secs_f64() / work.len() as f64);
+        }
+        best * 1e9
+    }
+    let n = time(work, |p, _| t.nearest(p).distance_mm);
+    let b = time(work, |p, _| t.best_containing(p).distance_mm);
+    let l = time(work, |p, h| t.best_containing_near(p, h).distance_mm);
+    let i = time(work, |p, _| if t.inside_lumen(p) { 1.0 } else { 0.0 });
+    eprintln!(
+        "{label} best-batch ns/query: nearest {n:.0}, best_containing {b:.0}, best_containing_near {l:.0}, inside_lumen {i:.0}"
+    );
 }
 
 fn queries(c: &mut Criterion) {

@@ -11,25 +11,18 @@ use nalgebra::{Point3, Vector3};
 pub(crate) fn closest_t(p: &Point3<f64>, a: &Point3<f64>, ab: &Vector3<f64>, inv_len2: f64) -> f64 {
     let ap = p - a;
     let t = ap.dot(ab) * inv_len2;
-    t.clamp(0.0, 1.0)
+    // max/min rather than clamp: branch-free, and the same result for finite t.
+    t.max(0.0).min(1.0)
 }
 
-/// Squared distance from `p` to an axis-aligned box (0 inside).
+/// Squared distance from `p` to an axis-aligned box (0 inside). Branch-free (max/min), which
+/// matters in the BVH traversal where the comparisons would be unpredictable.
 #[inline]
 pub(crate) fn dist2_point_aabb(p: &[f64; 3], min: &[f64; 3], max: &[f64; 3]) -> f64 {
-    let mut d2 = 0.0;
-    for k in 0..3 {
-        let v = p[k];
-        let e = if v < min[k] {
-            min[k] - v
-        } else if v > max[k] {
-            v - max[k]
-        } else {
-            0.0
-        };
-        d2 += e * e;
-    }
-    d2
+    let ex = (min[0] - p[0]).max(p[0] - max[0]).max(0.0);
+    let ey = (min[1] - p[1]).max(p[1] - max[1]).max(0.0);
+    let ez = (min[2] - p[2]).max(p[2] - max[2]).max(0.0);
+    ex * ex + ey * ey + ez * ez
 }
 
 /// Distance between two axis-aligned boxes (0 when they overlap).
