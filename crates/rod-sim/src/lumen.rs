@@ -299,6 +299,54 @@ impl TubeNetwork {
         Ok(net)
     }
 
+    /// Builds the network of a vessel tree: every branch with its radii and parent, and the
+    /// tree's insertion as the entry.
+    pub fn from_vessel_tree(tree: &vessel_tree::VesselTree) -> Result<TubeNetwork, NetworkError> {
+        let branches = tree
+            .branches()
+            .iter()
+            .map(|b| {
+                let pts = b.points_mm.iter().map(|p| V3::new(p.x, p.y, p.z)).collect();
+                (b.name.clone(), b.parent.clone(), pts, b.radii_mm.clone())
+            })
+            .collect();
+        let ins = tree.insertion();
+        let p = &ins.point_mm;
+        let d = &ins.direction;
+        TubeNetwork::new(branches, V3::new(p.x, p.y, p.z), V3::new(d.x, d.y, d.z))
+    }
+
+    /// Clearance of `p` (largest `radius - distance` over every segment, scanned in fixed
+    /// order): the exact union-of-tubes test, independent of hints (slow; for checks).
+    pub fn global_clearance(&self, p: V3) -> f64 {
+        self.global(p).clearance(p)
+    }
+
+    /// Centerline route from the entry to the distal end of `target` (branch name): the entry
+    /// point, then the centerline points down the tree. `None` if the entry's branch is not an
+    /// ancestor of (or equal to) the target.
+    pub fn route_to(&self, target: &str) -> Option<Vec<V3>> {
+        let t = self.branch_index(target)?;
+        let mut chain = vec![t];
+        let entry_branch = self.entry.hint.branch as usize;
+        while *chain.last()? != entry_branch {
+            let (p, _) = self.branches[*chain.last()?].parent?;
+            chain.push(p as usize);
+        }
+        chain.reverse();
+        let mut out = vec![self.entry.point];
+        let mut start_seg = self.entry.hint.segment as usize + 1;
+        for (k, &b) in chain.iter().enumerate() {
+            let br = &self.branches[b];
+            let end = if k + 1 < chain.len() { self.branches[chain[k + 1]].parent?.1 as usize } else { br.points.len() - 1 };
+            for i in start_seg..=end.min(br.points.len() - 1) {
+                out.push(br.points[i]);
+            }
+            start_seg = 0;
+        }
+        Some(out)
+    }
+
     /// The branches.
     pub fn branches(&self) -> &[TubeBranch] {
         &self.branches

@@ -1,0 +1,64 @@
+//! Acceptance 4: a golden hash of the state bits after a fixed 500-step two-device scenario,
+//! and snapshot -> restore -> continue == uninterrupted continue, bit for bit.
+
+mod common;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rod_sim::{Action, DeviceAction, DeviceSet, SimParams, Simulator, TubeNetwork};
+
+/// Scripted actions: mostly advancing, with rotation and occasional retraction, from a seed.
+fn actions(n: usize, seed: u64) -> Vec<Action> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| Action {
+            guidewire: DeviceAction { translation_mm_s: rng.random_range(-15.0..40.0), rotation_deg_s: rng.random_range(-180.0..180.0) },
+            catheter: DeviceAction { translation_mm_s: rng.random_range(-15.0..40.0), rotation_deg_s: rng.random_range(-90.0..90.0) },
+        })
+        .collect()
+}
+
+fn sim() -> Simulator<TubeNetwork> {
+    Simulator::new(common::y_bifurcation(), DeviceSet::preset("paper").unwrap(), SimParams::default())
+}
+
+/// Golden value of `SimState::bit_hash` after the 500 steps below (x86_64, Rust's std libm calls).
+/// Changing the physics changes it on purpose: update it in the same commit, saying why.
+const GOLDEN: u64 = 0x2d17_7ff3_02a5_e328;
+
+#[test]
+fn golden_hash_after_500_steps() {
+    let mut s = sim();
+    for a in actions(500, 7) {
+        let r = s.step(&a);
+        assert!(r.max_penetration_mm.is_finite());
+    }
+    let h = s.state().bit_hash();
+    assert_eq!(h, GOLDEN, "state hash {h:#018x} differs from the golden value");
+}
+
+#[test]
+fn snapshot_restore_continue_equals_continue() {
+    let acts = actions(200, 11);
+    let mut a = sim();
+    for act in &acts[..100] {
+        a.step(act);
+    }
+    let snap = a.snapshot();
+    for act in &acts[100..] {
+        a.step(act);
+    }
+    let mut b = sim();
+    b.restore(&snap).unwrap();
+    for act in &acts[100..] {
+        b.step(act);
+    }
+    assert_eq!(a.state(), b.state());
+    assert_eq!(a.state().bit_hash(), b.state().bit_hash());
+    // And a second identical run from scratch gives the same bits.
+    let mut c = sim();
+    for act in &acts {
+        c.step(act);
+    }
+    assert_eq!(c.state().bit_hash(), a.state().bit_hash());
+}
