@@ -11,8 +11,7 @@ use nalgebra::{Point3, Vector3};
 pub(crate) fn closest_t(p: &Point3<f64>, a: &Point3<f64>, ab: &Vector3<f64>, inv_len2: f64) -> f64 {
     let ap = p - a;
     let t = ap.dot(ab) * inv_len2;
-    // max/min rather than clamp: branch-free, and the same result for finite t.
-    t.max(0.0).min(1.0)
+    t.clamp(0.0, 1.0)
 }
 
 /// Squared distance from `p` to an axis-aligned box (0 inside). Branch-free (max/min), which
