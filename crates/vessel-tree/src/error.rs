@@ -1,8 +1,9 @@
 //! Typed errors: what is wrong with a tree (naming the branch and point), with a file (naming
 //! the file and, for syntax errors, line and column), and with a query argument.
 //!
-//! Every message is one sentence a user can act on, e.g.
-//! `patient-01.json: branch "rcca" point 17: radius -1 mm is not positive`.
+//! Every message is one sentence a user can act on, with numbers printed by `{:?}` (`-1.0`,
+//! `NaN`, `inf`) so that they read as numbers, e.g.
+//! `patient-01.json: branch "rcca" point 17: radius -1.0 mm is not positive`.
 
 use std::path::PathBuf;
 
@@ -57,7 +58,7 @@ pub enum TreeError {
         radii: usize,
     },
     /// A coordinate is NaN or infinite.
-    #[error("branch \"{branch}\" point {point}: coordinate {axis} = {value} is not finite")]
+    #[error("branch \"{branch}\" point {point}: coordinate {axis} = {value:?} is not finite")]
     NonFiniteCoordinate {
         /// Branch name.
         branch: String,
@@ -69,7 +70,7 @@ pub enum TreeError {
         value: f64,
     },
     /// A radius is NaN or infinite.
-    #[error("branch \"{branch}\" point {point}: radius {radius_mm} mm is not finite")]
+    #[error("branch \"{branch}\" point {point}: radius {radius_mm:?} mm is not finite")]
     NonFiniteRadius {
         /// Branch name.
         branch: String,
@@ -79,7 +80,7 @@ pub enum TreeError {
         radius_mm: f64,
     },
     /// A radius is zero or negative.
-    #[error("branch \"{branch}\" point {point}: radius {radius_mm} mm is not positive")]
+    #[error("branch \"{branch}\" point {point}: radius {radius_mm:?} mm is not positive")]
     NonPositiveRadius {
         /// Branch name.
         branch: String,
@@ -130,7 +131,7 @@ pub enum TreeError {
         parent_index: usize,
     },
     /// The root branch has a non-zero take-off.
-    #[error("branch \"{branch}\": root branch has take-off {takeoff_mm} mm, must be 0")]
+    #[error("branch \"{branch}\": root branch has take-off {takeoff_mm:?} mm, must be 0")]
     RootTakeoff {
         /// Root branch name.
         branch: String,
@@ -139,8 +140,8 @@ pub enum TreeError {
     },
     /// The take-off arc length is not within the parent's centerline.
     #[error(
-        "branch \"{branch}\": take-off at {takeoff_mm} mm is outside parent \"{parent}\" \
-         (0 to {parent_length_mm} mm)"
+        "branch \"{branch}\": take-off at {takeoff_mm:?} mm is outside parent \"{parent}\" \
+         (0 to {parent_length_mm:?} mm)"
     )]
     TakeoffOutsideParent {
         /// Branch name.
@@ -154,8 +155,8 @@ pub enum TreeError {
     },
     /// The branch's first point is not inside the parent's lumen at the take-off.
     #[error(
-        "branch \"{branch}\" point 0: {distance_mm} mm from parent \"{parent}\" centerline at \
-         take-off {takeoff_mm} mm, farther than the parent radius {radius_mm} mm there"
+        "branch \"{branch}\" point 0: {distance_mm:?} mm from parent \"{parent}\" centerline at \
+         take-off {takeoff_mm:?} mm, farther than the parent radius {radius_mm:?} mm there"
     )]
     TakeoffOffParent {
         /// Branch name.
@@ -176,7 +177,7 @@ pub enum TreeError {
         branch: String,
     },
     /// The insertion point has a NaN or infinite coordinate.
-    #[error("insertion: point_mm coordinate {axis} = {value} is not finite")]
+    #[error("insertion: point_mm coordinate {axis} = {value:?} is not finite")]
     InsertionNonFinite {
         /// `'x'`, `'y'` or `'z'`.
         axis: char,
@@ -185,8 +186,8 @@ pub enum TreeError {
     },
     /// The insertion point is not inside its branch's lumen.
     #[error(
-        "insertion: point is {distance_mm} mm from branch \"{branch}\" centerline, outside its \
-         lumen (radius {radius_mm} mm there)"
+        "insertion: point is {distance_mm:?} mm from branch \"{branch}\" centerline, outside its \
+         lumen (radius {radius_mm:?} mm there)"
     )]
     InsertionOutsideLumen {
         /// Branch name.
@@ -197,7 +198,7 @@ pub enum TreeError {
         radius_mm: f64,
     },
     /// The insertion direction is zero, not finite, or not of unit length.
-    #[error("insertion: direction has length {norm}, must be a unit vector")]
+    #[error("insertion: direction has length {norm:?}, must be a unit vector")]
     InsertionDirection {
         /// Euclidean length of the given direction (NaN if not finite).
         norm: f64,
@@ -224,8 +225,8 @@ pub enum TreeError {
     },
     /// A region's interval is empty-reversed, not finite, or not within its branch.
     #[error(
-        "region \"{region}\": interval {start_mm} to {end_mm} mm is not within branch \
-         \"{branch}\" (0 to {length_mm} mm, start <= end)"
+        "region \"{region}\": interval {start_mm:?} to {end_mm:?} mm is not within branch \
+         \"{branch}\" (0 to {length_mm:?} mm, start <= end)"
     )]
     RegionInterval {
         /// Region name.

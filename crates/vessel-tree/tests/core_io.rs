@@ -247,7 +247,7 @@ fn non_positive_radius() {
     );
     assert_eq!(
         msg,
-        "patient-x.json: branch \"side\" point 1: radius -1 mm is not positive"
+        "patient-x.json: branch \"side\" point 1: radius -1.0 mm is not positive"
     );
     let (e, _) = tree_err(&edit("[1.5, 1.5]", "[1.5, 0.0]"));
     assert!(matches!(e, TreeError::NonPositiveRadius { point: 1, .. }));
@@ -425,7 +425,7 @@ fn takeoff_outside_parent() {
         }
     );
     assert!(
-        msg.contains("take-off at 55 mm is outside parent \"side\" (0 to 50 mm)"),
+        msg.contains("take-off at 55.0 mm is outside parent \"side\" (0 to 50.0 mm)"),
         "{msg}"
     );
     let (e, _) = tree_err(&edit("\"takeoff_mm\": 20.0", "\"takeoff_mm\": -1.0"));
@@ -447,7 +447,7 @@ fn takeoff_off_the_parent_centerline() {
         }
     );
     assert!(
-        msg.contains("branch \"tip\" point 0: 10 mm from parent \"side\""),
+        msg.contains("branch \"tip\" point 0: 10.0 mm from parent \"side\""),
         "{msg}"
     );
     // Within the radius is fine: 2 mm off the centerline, radius 3.
@@ -484,7 +484,7 @@ fn insertion_outside_lumen() {
         }
     );
     assert!(
-        msg.contains("insertion: point is 12 mm from branch \"trunk\""),
+        msg.contains("insertion: point is 12.0 mm from branch \"trunk\""),
         "{msg}"
     );
 }
@@ -536,7 +536,7 @@ fn region_interval_outside_branch() {
         }
     );
     assert!(
-        msg.contains("interval 0 to 10.5 mm is not within branch \"tip\""),
+        msg.contains("interval 0.0 to 10.5 mm is not within branch \"tip\""),
         "{msg}"
     );
     // Reversed interval.
