@@ -417,3 +417,9 @@ fn segment_at_finds_the_segment_of_an_arclength() {
         }
     );
 }
+
+#[test]
+fn trees_can_be_shared_between_threads() {
+    fn assert_send_sync<T: Send + Sync>() {}
+    assert_send_sync::<VesselTree>();
+}
