@@ -1,0 +1,193 @@
+//! End-to-end tests of `hmmarl tracker`: replay -> echo across processes, operator commands
+//! reaching a subscriber, and clear errors for bad input.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use tracker_ipc::replay::HEADER;
+use tracker_ipc::transport::OperatorSubscriber;
+use tracker_ipc::{CommandKind, Delivery, IpcSettings, ipc};
+
+fn hmmarl() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_hmmarl"))
+}
+
+/// An isolated iceoryx2 domain for one test.
+struct Domain {
+    prefix: String,
+    root: tempfile::TempDir,
+}
+
+impl Domain {
+    fn new(tag: &str) -> Self {
+        Self {
+            prefix: format!("hmcli{}_{tag}_", std::process::id()),
+            root: tempfile::tempdir().unwrap(),
+        }
+    }
+
+    fn args(&self) -> Vec<String> {
+        vec![
+            "--prefix".into(),
+            self.prefix.clone(),
+            "--root".into(),
+            self.root.path().display().to_string(),
+        ]
+    }
+
+    fn settings(&self) -> IpcSettings {
+        IpcSettings::isolated(&self.prefix, self.root.path())
+    }
+
+    /// Removes the domain's persistent counter and lists anything else left in /dev/shm.
+    fn teardown(&self) -> Vec<String> {
+        self.settings().remove_domain_segment().unwrap();
+        std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with(&self.prefix))
+            .collect()
+    }
+}
+
+#[test]
+fn replayed_recording_is_echoed_in_order() {
+    let domain = Domain::new("replay");
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("track.csv");
+    let mut text = format!("# three frames at 25 Hz\n{HEADER}\n");
+    text.push_str("0.00,10,20,11,21,12,22,0.9,30,40,,,,,0.5\n");
+    text.push_str("0.04,10.5,20.25,11.5,21,,,0.8,30,41,,,,,0.5\n");
+    text.push_str("0.08,11,20.5,,,,,0.7,,,,,,,0\n");
+    std::fs::write(&csv, text).unwrap();
+
+    let mut echo = hmmarl()
+        .args(["tracker", "echo", "--json", "--count", "3", "--duration-s", "30"])
+        .args(domain.args())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until echo is subscribed (it says so on stderr), then replay.
+    let mut stderr = BufReader::new(echo.stderr.take().unwrap());
+    let mut line = String::new();
+    stderr.read_line(&mut line).unwrap();
+    assert!(line.starts_with("listening on"), "{line}");
+
+    let replay = hmmarl()
+        .args(["tracker", "replay"])
+        .arg(&csv)
+        .args(["--source", "camera", "--image-width-mm", "100", "--image-height-mm", "80"])
+        .args(domain.args())
+        .output()
+        .unwrap();
+    assert!(
+        replay.status.success(),
+        "{}",
+        String::from_utf8_lossy(&replay.stderr)
+    );
+    let out = echo.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let lines: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3);
+    for (i, l) in lines.iter().enumerate() {
+        assert_eq!(l["sequence"], i as u64);
+        assert_eq!(l["source"], "camera");
+        assert_eq!(l["image_size_mm"], serde_json::json!([100.0, 80.0]));
+        assert_eq!(l["gap"], 0);
+    }
+    assert_eq!(
+        lines[1]["guidewire"]["points_mm"],
+        serde_json::json!([[10.5, 20.25], [11.5, 21.0]])
+    );
+    assert_eq!(lines[2]["catheter"]["points_mm"], serde_json::json!([]));
+    // Replay keeps the recording's timing: frames 40 ms apart arrive ~40 ms apart.
+    let t0 = lines[0]["capture_time_ns"].as_u64().unwrap();
+    let t2 = lines[2]["capture_time_ns"].as_u64().unwrap();
+    assert!(t2 - t0 >= 80_000_000, "{}", t2 - t0);
+    let mut summary = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut summary).unwrap();
+    assert!(summary.contains("received 3 rejected 0 missing 0"), "{summary}");
+    assert_eq!(domain.teardown(), Vec::<String>::new());
+}
+
+#[test]
+fn operator_commands_reach_the_controller() {
+    let domain = Domain::new("operator");
+    let settings = domain.settings();
+    {
+        let mut sub = OperatorSubscriber::<ipc::Service>::new(
+            &settings,
+            &settings.operator_service,
+            Duration::from_secs(30),
+        )
+        .unwrap();
+        for (i, (arg, kind)) in [
+            ("pause", CommandKind::Pause),
+            ("resume", CommandKind::Resume),
+            ("abort", CommandKind::Abort),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let out = hmmarl()
+                .args(["tracker", "operator", arg, "--sequence", &i.to_string()])
+                .args(domain.args())
+                .output()
+                .unwrap();
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            match sub.wait(Duration::from_secs(10)).unwrap() {
+                Delivery::Sample(r) => {
+                    assert_eq!(r.value.kind, kind);
+                    assert_eq!(r.value.sequence, i as u64);
+                }
+                other => panic!("expected {arg}, got {other:?}"),
+            }
+        }
+    }
+    assert_eq!(domain.teardown(), Vec::<String>::new());
+}
+
+#[test]
+fn operator_command_without_a_listener_fails_clearly() {
+    let domain = Domain::new("nolistener");
+    let out = hmmarl()
+        .args(["tracker", "operator", "abort", "--wait-subscriber-s", "0.2"])
+        .args(domain.args())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("no controller is listening on \"hmmarl/operator/command\""),
+        "{stderr}"
+    );
+    assert_eq!(domain.teardown(), Vec::<String>::new());
+}
+
+#[test]
+fn malformed_recording_names_file_line_and_column() {
+    let domain = Domain::new("badcsv");
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("bad.csv");
+    std::fs::write(&csv, format!("{HEADER}\n0.0,10,oops,,,,,0.9,,,,,,,0\n")).unwrap();
+    let out = hmmarl()
+        .args(["tracker", "replay"])
+        .arg(&csv)
+        .args(domain.args())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("bad.csv"), "{stderr}");
+    assert!(
+        stderr.contains("line 2, column gw_y0_mm: \"oops\" is not a finite number"),
+        "{stderr}"
+    );
+}
