@@ -24,33 +24,159 @@ impl Dense {
     fn forward(&self, x: &[f32], out: &mut [f32]) {
         debug_assert_eq!(x.len(), self.cols);
         debug_assert_eq!(out.len(), self.rows);
-        for ((out, row), bias) in out
-            .iter_mut()
-            .zip(self.weight.chunks_exact(self.cols))
-            .zip(&self.bias)
-        {
-            *out = dot(row, x) + bias;
-        }
+        matvec(&self.weight, self.cols, x, &self.bias, out);
     }
 }
 
-/// Dot product with eight interleaved partial sums (vectorises to SIMD lanes; fixed order).
+/// `out = W x + b`, dispatching to an AVX build of the same code where the CPU has it.
+///
+/// Both builds perform the same f32 operations in the same order (AVX only widens the lanes;
+/// FMA is deliberately not enabled), so results are bit-identical on every x86_64 machine.
+#[inline]
+fn matvec(weight: &[f32], cols: usize, x: &[f32], bias: &[f32], out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU supports AVX (checked just above).
+            unsafe { matvec_avx(weight, cols, x, bias, out) };
+            return;
+        }
+    }
+    matvec_body(weight, cols, x, bias, out);
+}
+
+/// AVX build of [`matvec_body`]: the same partial sums, eight lanes per 256-bit register.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+fn matvec_avx(weight: &[f32], cols: usize, x: &[f32], bias: &[f32], out: &mut [f32]) {
+    use std::arch::x86_64::{
+        __m256, _mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps, _mm256_storeu_ps,
+    };
+    if cols == 0 {
+        out.copy_from_slice(bias);
+        return;
+    }
+    let rows = out.len();
+    assert!(weight.len() == rows * cols && x.len() == cols && bias.len() == rows);
+    let chunks = cols / 8;
+    let x_tail = &x[chunks * 8..];
+    let finish = |acc: __m256, row: &[f32], bias: f32| -> f32 {
+        let mut lanes = [0.0f32; 8];
+        // SAFETY: `lanes` holds eight f32.
+        unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), acc) };
+        let mut sum = reduce(&lanes);
+        for (w, x) in row[chunks * 8..].iter().zip(x_tail) {
+            sum += w * x;
+        }
+        sum + bias
+    };
+    let mut r = 0;
+    while r + 4 <= rows {
+        let block = &weight[r * cols..(r + 4) * cols];
+        let mut acc = [_mm256_setzero_ps(); 4];
+        for k in 0..chunks {
+            // SAFETY: 8 * k + 8 <= cols, so every load stays inside `x` and inside each of the
+            // four rows of `block` (asserted lengths above).
+            unsafe {
+                let xv = _mm256_loadu_ps(x.as_ptr().add(8 * k));
+                for (j, acc) in acc.iter_mut().enumerate() {
+                    let wv = _mm256_loadu_ps(block.as_ptr().add(j * cols + 8 * k));
+                    *acc = _mm256_add_ps(*acc, _mm256_mul_ps(wv, xv));
+                }
+            }
+        }
+        for (j, acc) in acc.into_iter().enumerate() {
+            out[r + j] = finish(acc, &block[j * cols..(j + 1) * cols], bias[r + j]);
+        }
+        r += 4;
+    }
+    while r < rows {
+        let row = &weight[r * cols..(r + 1) * cols];
+        let mut acc = _mm256_setzero_ps();
+        for k in 0..chunks {
+            // SAFETY: 8 * k + 8 <= cols = row.len() = x.len().
+            unsafe {
+                let xv = _mm256_loadu_ps(x.as_ptr().add(8 * k));
+                let wv = _mm256_loadu_ps(row.as_ptr().add(8 * k));
+                acc = _mm256_add_ps(acc, _mm256_mul_ps(wv, xv));
+            }
+        }
+        out[r] = finish(acc, row, bias[r]);
+        r += 1;
+    }
+}
+
+/// Sum of eight partial sums in a fixed tree.
+#[inline(always)]
+fn reduce(acc: &[f32; 8]) -> f32 {
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+}
+
+/// Dot product of one row: eight interleaved partial sums over 8-wide chunks, a fixed reduction
+/// tree, then the tail in order. `matvec_body`'s four-row blocks compute exactly this per row.
 #[inline(always)]
 fn dot(w: &[f32], x: &[f32]) -> f32 {
-    let w_chunks = w.chunks_exact(8);
-    let x_chunks = x.chunks_exact(8);
-    let (w_tail, x_tail) = (w_chunks.remainder(), x_chunks.remainder());
+    let (w8, w_tail) = w.as_chunks::<8>();
+    let (x8, x_tail) = x.as_chunks::<8>();
     let mut acc = [0.0f32; 8];
-    for (w8, x8) in w_chunks.zip(x_chunks) {
-        for ((acc, w), x) in acc.iter_mut().zip(w8).zip(x8) {
+    for (w, x) in w8.iter().zip(x8) {
+        for ((acc, w), x) in acc.iter_mut().zip(w).zip(x) {
             *acc += w * x;
         }
     }
-    let mut sum = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    let mut sum = reduce(&acc);
     for (w, x) in w_tail.iter().zip(x_tail) {
         sum += w * x;
     }
     sum
+}
+
+/// `out = W x + b`, four rows at a time so that each loaded chunk of `x` serves four rows.
+/// The portable reference: [`matvec_avx`] must (and is tested to) give the same bits.
+#[inline(always)]
+fn matvec_body(weight: &[f32], cols: usize, x: &[f32], bias: &[f32], out: &mut [f32]) {
+    if cols == 0 {
+        out.copy_from_slice(bias);
+        return;
+    }
+    let (x8, _) = x.as_chunks::<8>();
+    let blocks = weight.chunks_exact(4 * cols);
+    let rest = blocks.remainder();
+    let mut out_blocks = out.chunks_exact_mut(4);
+    let mut bias_blocks = bias.chunks_exact(4);
+    for ((block, out), bias) in blocks.zip(&mut out_blocks).zip(&mut bias_blocks) {
+        let (r0, rest_rows) = block.split_at(cols);
+        let (r1, rest_rows) = rest_rows.split_at(cols);
+        let (r2, r3) = rest_rows.split_at(cols);
+        let (c0, t0) = r0.as_chunks::<8>();
+        let (c1, t1) = r1.as_chunks::<8>();
+        let (c2, t2) = r2.as_chunks::<8>();
+        let (c3, t3) = r3.as_chunks::<8>();
+        let mut acc = [[0.0f32; 8]; 4];
+        for ((((x, w0), w1), w2), w3) in x8.iter().zip(c0).zip(c1).zip(c2).zip(c3) {
+            for (lane, x) in x.iter().enumerate() {
+                acc[0][lane] += w0[lane] * x;
+                acc[1][lane] += w1[lane] * x;
+                acc[2][lane] += w2[lane] * x;
+                acc[3][lane] += w3[lane] * x;
+            }
+        }
+        let x_tail = &x[x8.len() * 8..];
+        for (((out, acc), tail), bias) in out.iter_mut().zip(&acc).zip([t0, t1, t2, t3]).zip(bias) {
+            let mut sum = reduce(acc);
+            for (w, x) in tail.iter().zip(x_tail) {
+                sum += w * x;
+            }
+            *out = sum + bias;
+        }
+    }
+    for ((row, out), bias) in rest
+        .chunks_exact(cols)
+        .zip(out_blocks.into_remainder())
+        .zip(bias_blocks.remainder())
+    {
+        *out = dot(row, x) + bias;
+    }
 }
 
 /// Applies the MLP activation in place.
@@ -502,5 +628,56 @@ impl Network {
             *a = squashed * scale + offset;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The four-row blocks, the single-row path and the AVX build give the same bits.
+    #[test]
+    fn matvec_paths_agree_bit_for_bit() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+        };
+        for (rows, cols) in [(1, 1), (4, 8), (5, 13), (7, 146), (512, 18), (3, 0)] {
+            let weight: Vec<f32> = (0..rows * cols).map(|_| next()).collect();
+            let bias: Vec<f32> = (0..rows).map(|_| next()).collect();
+            let x: Vec<f32> = (0..cols).map(|_| next()).collect();
+            let mut blocked = vec![0.0; rows];
+            matvec_body(&weight, cols, &x, &bias, &mut blocked);
+            let mut dispatched = vec![0.0; rows];
+            matvec(&weight, cols, &x, &bias, &mut dispatched);
+            for r in 0..rows {
+                let single = if cols == 0 {
+                    bias[r]
+                } else {
+                    dot(&weight[r * cols..(r + 1) * cols], &x) + bias[r]
+                };
+                assert_eq!(
+                    blocked[r].to_bits(),
+                    single.to_bits(),
+                    "{rows}x{cols} row {r}"
+                );
+                assert_eq!(
+                    dispatched[r].to_bits(),
+                    single.to_bits(),
+                    "{rows}x{cols} row {r}"
+                );
+                let exact: f64 = (0..cols)
+                    .map(|c| f64::from(weight[r * cols + c]) * f64::from(x[c]))
+                    .sum::<f64>()
+                    + f64::from(bias[r]);
+                assert!(
+                    (f64::from(single) - exact).abs() < 1e-4,
+                    "{rows}x{cols} row {r}"
+                );
+            }
+        }
     }
 }
