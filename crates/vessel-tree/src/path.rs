@@ -39,6 +39,7 @@ impl VesselTree {
         let clamp = |l: &TreeLocation| l.arclength_mm.clamp(0.0, self.length_mm(l.branch));
         let (mut x, mut sx) = (a.branch, clamp(a));
         let (mut y, mut sy) = (b.branch, clamp(b));
+        let record = seq.is_some();
         let mut up_a = Vec::new();
         let mut up_b = Vec::new();
         let mut len = 0.0;
@@ -52,10 +53,13 @@ impl VesselTree {
             let p = self.cache.parent[*node].expect("a non-root branch has a parent");
             len += *s + self.junction_gap_mm(*node);
             *s = self.branches[*node].takeoff_mm;
-            if climb_x {
-                up_a.push(*node);
-            } else {
-                up_b.push(*node);
+            // Only record the branches when asked: path_length must not allocate.
+            if record {
+                if climb_x {
+                    up_a.push(*node);
+                } else {
+                    up_b.push(*node);
+                }
             }
             *node = p;
         }
