@@ -372,6 +372,9 @@ impl NeighbourLists {
 
 impl VesselTree {
     fn hit(&self, g: u32, t: f64, p: &Point3<f64>) -> CenterlineHit {
+        // No candidate at all only happens for a non-finite query point (every comparison
+        // with NaN fails): answer segment 0 with a NaN or infinite distance rather than panic.
+        let (g, t) = if g == u32::MAX { (0, 0.0) } else { (g, t) };
         let s = &self.cache.segments[g as usize];
         let point = s.a + s.ab * t;
         CenterlineHit {
@@ -395,6 +398,9 @@ impl VesselTree {
     }
 
     /// The closest centerline point of the whole tree to `p` (BVH search).
+    ///
+    /// Like every point query, a non-finite `p` (a diverged simulation) does not panic: the hit
+    /// names segment 0 and its distance is NaN or infinite.
     pub fn nearest(&self, p: &Point3<f64>) -> CenterlineHit {
         let (g, t, _) = self.cache.bvh.nearest(&self.cache.segments, p);
         self.hit(g, t, p)
@@ -410,7 +416,8 @@ impl VesselTree {
     }
 
     /// Signed lumen clearance at `p`, mm: the largest `radius - distance` over all segments;
-    /// `> 0` inside the union of the branch tubes (bifurcations included).
+    /// `> 0` inside the union of the branch tubes (bifurcations included). Not finite (and so
+    /// never inside) for a non-finite point.
     pub fn lumen_clearance(&self, p: &Point3<f64>) -> f64 {
         self.cache.bvh.best_containing(&self.cache.segments, p).2
     }

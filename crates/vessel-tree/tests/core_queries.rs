@@ -423,3 +423,24 @@ fn trees_can_be_shared_between_threads() {
     fn assert_send_sync<T: Send + Sync>() {}
     assert_send_sync::<VesselTree>();
 }
+
+#[test]
+fn non_finite_points_do_not_panic() {
+    let t = y_tree();
+    for p in [
+        Point3::new(f64::NAN, 0.0, 0.0),
+        Point3::new(0.0, f64::INFINITY, 0.0),
+        Point3::new(f64::NEG_INFINITY, f64::NAN, 1.0),
+    ] {
+        let h = t.nearest(&p);
+        assert!(!h.distance_mm.is_finite());
+        assert!(!t.inside_lumen(&p));
+        assert!(!t.lumen_clearance(&p).is_finite());
+        let hint = SegmentRef {
+            branch: 1,
+            segment: 3,
+        };
+        assert!(!t.best_containing_near(&p, hint).distance_mm.is_finite());
+        let _ = t.locate(&p);
+    }
+}
