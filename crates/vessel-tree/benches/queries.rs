@@ -130,6 +130,28 @@ fn best_batch(label: &str, work: &[(Point3<f64>, SegmentRef)], t: &VesselTree) {
     );
 }
 
+/// Building a tree (validation plus caches: arc lengths, frames, BVH, neighbour lists) and the
+/// JSON round trip, which generators and augmentation pay once per anatomy.
+fn construction(c: &mut Criterion) {
+    let parts = core_support::realistic_parts();
+    let tree = parts.clone().build().unwrap();
+    let text = tree.to_json_string();
+    let mut g = c.benchmark_group("synthetic-21-build");
+    g.sample_size(10)
+        .warm_up_time(Duration::from_millis(300))
+        .measurement_time(Duration::from_secs(1));
+    g.bench_function("from_parts", |b| {
+        b.iter(|| black_box(parts.clone().build().unwrap()))
+    });
+    g.bench_function("from_json_str", |b| {
+        b.iter(|| black_box(VesselTree::from_json_str(&text, "bench").unwrap()))
+    });
+    g.bench_function("to_json_string", |b| {
+        b.iter(|| black_box(tree.to_json_string()))
+    });
+    g.finish();
+}
+
 fn queries(c: &mut Criterion) {
     let synthetic = core_support::realistic_tree();
     bench_tree(c, "synthetic-21", &synthetic);
@@ -142,5 +164,5 @@ fn queries(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, queries);
+criterion_group!(benches, queries, construction);
 criterion_main!(benches);

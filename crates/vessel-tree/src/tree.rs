@@ -15,6 +15,11 @@ pub const MIN_SEGMENT_MM: f64 = 1e-9;
 /// Tolerance on the insertion direction's length (`| |d| - 1 |`).
 pub const UNIT_TOLERANCE: f64 = 1e-6;
 
+/// How far (mm) a take-off or a region bound may lie beyond the end of its branch and still be
+/// accepted: arc lengths summed in another order (a generator's own bookkeeping) differ in the
+/// last bits. Queries clamp arc lengths to the branch, so the excess has no effect.
+pub const ARCLENGTH_TOLERANCE_MM: f64 = 1e-6;
+
 /// One centerline segment as a tapered tube: axis `a + t ab`, radius `ra + t dr`, t in [0, 1].
 #[derive(Debug, Clone)]
 pub(crate) struct Segment {
@@ -253,7 +258,7 @@ impl VesselTree {
             };
             let pb = &branches[pi];
             let plen = *arc[pi].last().expect("at least 2 points");
-            if !(b.takeoff_mm >= 0.0 && b.takeoff_mm <= plen) {
+            if !(b.takeoff_mm >= 0.0 && b.takeoff_mm <= plen + ARCLENGTH_TOLERANCE_MM) {
                 return Err(TreeError::TakeoffOutsideParent {
                     branch: b.name.clone(),
                     parent: pb.name.clone(),
@@ -328,7 +333,10 @@ impl VesselTree {
                 });
             };
             let len = *arc[bi].last().expect("at least 2 points");
-            if !(reg.start_mm >= 0.0 && reg.start_mm <= reg.end_mm && reg.end_mm <= len) {
+            if !(reg.start_mm >= 0.0
+                && reg.start_mm <= reg.end_mm
+                && reg.end_mm <= len + ARCLENGTH_TOLERANCE_MM)
+            {
                 return Err(TreeError::RegionInterval {
                     region: reg.name.clone(),
                     branch: reg.branch.clone(),

@@ -623,3 +623,45 @@ fn into_parts_and_build_round_trip() {
     assert_eq!(again, t);
     assert_eq!(t.to_parts(), core_support::y_parts());
 }
+
+#[test]
+fn round_trip_is_bit_exact_on_a_tortuous_tree() {
+    // Thousands of computed (awkward) coordinates: the parser must read back the exact bits
+    // (serde_json's float_roundtrip), or take-offs at the very end of a parent fail validation.
+    let tree = core_support::realistic_tree();
+    let back = VesselTree::from_json_str(&tree.to_json_string(), "realistic").unwrap();
+    for (a, b) in tree.branches().iter().zip(back.branches()) {
+        for (p, q) in a.points_mm.iter().zip(&b.points_mm) {
+            for k in 0..3 {
+                assert_eq!(p[k].to_bits(), q[k].to_bits(), "branch {}", a.name);
+            }
+        }
+        for (r, s) in a.radii_mm.iter().zip(&b.radii_mm) {
+            assert_eq!(r.to_bits(), s.to_bits());
+        }
+        assert_eq!(a.takeoff_mm.to_bits(), b.takeoff_mm.to_bits());
+    }
+    assert_eq!(back, tree);
+}
+
+#[test]
+fn arclengths_a_hair_beyond_the_end_are_accepted() {
+    // side is 50 mm long; a take-off and a region end 1e-7 mm beyond it pass (rounding of
+    // arc lengths summed in another order), 1e-3 mm does not.
+    let text = edit("\"takeoff_mm\": 20.0", "\"takeoff_mm\": 50.0000001").replace(
+        "[[-20.0, 0.0, 60.0], [-20.0, 10.0, 60.0]]",
+        "[[-50.0, 0.0, 60.0], [-50.0, 10.0, 60.0]]",
+    );
+    VesselTree::from_json_str(&text, FILE).unwrap();
+    let text = edit("\"takeoff_mm\": 20.0", "\"takeoff_mm\": 50.001").replace(
+        "[[-20.0, 0.0, 60.0], [-20.0, 10.0, 60.0]]",
+        "[[-50.0, 0.0, 60.0], [-50.0, 10.0, 60.0]]",
+    );
+    let (e, _) = tree_err(&text);
+    assert!(matches!(e, TreeError::TakeoffOutsideParent { .. }), "{e:?}");
+    let text = edit(
+        "\"start_mm\": 0.0, \"end_mm\": 10.0}\n",
+        "\"start_mm\": 0.0, \"end_mm\": 10.0000001}\n",
+    );
+    VesselTree::from_json_str(&text, FILE).unwrap();
+}
