@@ -35,7 +35,7 @@ use std::time::{Duration, Instant};
 
 use crate::model::{Axis, RobotModel};
 use crate::motion::{MotionError, MotionPlanner, PlannedMove, StepCommand};
-use crate::protocol::{Dialect, FirmwareInfo, Marlin, PositionReport, Reply};
+use crate::protocol::{Dialect, FirmwareInfo, PositionReport, Reply};
 use crate::transport::Transport;
 
 /// Timing and flow-control settings of the driver.
@@ -255,6 +255,7 @@ pub struct Driver {
     cfg: DriverConfig,
     journal: Vec<String>,
     estopped: bool,
+    dialect: Box<dyn Dialect>,
 }
 
 impl std::fmt::Debug for Driver {
@@ -273,6 +274,14 @@ impl Driver {
         model: RobotModel,
         cfg: DriverConfig,
     ) -> Result<Driver, DriverError> {
+        let make_dialect = || {
+            crate::protocol::dialect_for(model.dialect).ok_or_else(|| DriverError::Handshake {
+                stage: "dialect",
+                reason: format!("dialect {:?} is not implemented", model.dialect),
+            })
+        };
+        let dialect = make_dialect()?;
+        let own_dialect = make_dialect()?;
         let (tx, rx) = mpsc::channel();
         let shared = Arc::new(Shared {
             status: Mutex::new(LinkStatus::default()),
@@ -284,7 +293,7 @@ impl Driver {
             std::thread::Builder::new()
                 .name("gcode-io".into())
                 .spawn(move || {
-                    let mut io = IoThread::new(Box::new(transport), Box::new(Marlin), cfg, shared);
+                    let mut io = IoThread::new(Box::new(transport), dialect, cfg, shared);
                     io.run(rx);
                 })
                 .map_err(|e| DriverError::Disconnected(format!("cannot spawn I/O thread: {e}")))?
@@ -297,6 +306,7 @@ impl Driver {
             cfg,
             journal: Vec::new(),
             estopped: false,
+            dialect: own_dialect,
         };
         d.handshake()?;
         Ok(d)
@@ -319,7 +329,7 @@ impl Driver {
             s.firmware_info.is_some() && s.idle()
         })
         .map_err(|e| fail("M115", e))?;
-        let mut setup = Marlin.setup_commands(self.planner.model());
+        let mut setup = self.dialect.setup_commands(self.planner.model());
         setup.push(format!("M113 S{}", self.cfg.keepalive_s));
         self.send_lines(setup);
         self.wait_until("setup", left(deadline), |s| s.idle())
