@@ -24,11 +24,46 @@ pub const COORDINATE_SYSTEM: &str = "LPS";
 pub const UNITS: &str = "mm";
 
 /// Just enough to dispatch on format and version before the strict parse, so that a file of a
-/// future version gets "version 2 is not supported" rather than a field error.
-#[derive(Deserialize)]
+/// future version gets "version 2 is not supported" rather than a field error. Any other
+/// top-level fields are skipped here and checked by the strict parse.
 struct Header {
     format: Option<serde_json::Value>,
     version: Option<serde_json::Value>,
+}
+
+/// Accepts only a JSON object at the top level (a derived struct would also take an array).
+fn header(text: &str) -> Result<Header, serde_json::Error> {
+    use serde::de::{Deserializer, Error as _, MapAccess, Visitor};
+    struct V;
+    impl<'de> Visitor<'de> for V {
+        type Value = Header;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a JSON object (a vessel tree)")
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Header, A::Error> {
+            let mut h = Header {
+                format: None,
+                version: None,
+            };
+            while let Some(key) = map.next_key::<String>()? {
+                match key.as_str() {
+                    "format" if h.format.is_none() => h.format = Some(map.next_value()?),
+                    "version" if h.version.is_none() => h.version = Some(map.next_value()?),
+                    "format" | "version" => {
+                        return Err(A::Error::custom(format!("duplicate field `{key}`")));
+                    }
+                    _ => {
+                        map.next_value::<serde::de::IgnoredAny>()?;
+                    }
+                }
+            }
+            Ok(h)
+        }
+    }
+    let mut de = serde_json::Deserializer::from_str(text);
+    let h = (&mut de).deserialize_map(V)?;
+    de.end()?;
+    Ok(h)
 }
 
 #[derive(Deserialize)]
@@ -67,7 +102,7 @@ impl VesselTree {
     /// every error message.
     pub fn from_json_str(text: &str, source_name: &str) -> Result<VesselTree, FileError> {
         let err = |kind: FileErrorKind| FileError::new(source_name, kind);
-        let header: Header = serde_json::from_str(text).map_err(|e| err(json_error(&e)))?;
+        let header = header(text).map_err(|e| err(json_error(&e)))?;
         match header.format {
             Some(serde_json::Value::String(s)) if s == FORMAT_NAME => {}
             Some(v) => {

@@ -665,3 +665,15 @@ fn arclengths_a_hair_beyond_the_end_are_accepted() {
     );
     VesselTree::from_json_str(&text, FILE).unwrap();
 }
+
+#[test]
+fn not_an_object_is_rejected_plainly() {
+    let (k, msg) = file_err("[1, 2, 3]");
+    assert!(matches!(k, FileErrorKind::Json { line: 1, .. }), "{k:?}");
+    assert!(
+        msg.contains("expected a JSON object (a vessel tree)"),
+        "{msg}"
+    );
+    let (k, _) = file_err("");
+    assert!(matches!(k, FileErrorKind::Json { .. }));
+}
