@@ -444,3 +444,63 @@ fn non_finite_points_do_not_panic() {
         let _ = t.locate(&p);
     }
 }
+
+/// FNV-1a over the bits of every query result on a grid around the Y tree: pins the numerics
+/// (operation order, no fused multiply-add, tie rules) so any change to them is deliberate.
+/// Only IEEE-exact operations are involved (no trigonometry), so the value is portable.
+#[test]
+fn golden_query_bits() {
+    let t = y_tree();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |x: u64| {
+        for b in x.to_le_bytes() {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    for i in 0..12 {
+        for j in 0..6 {
+            for k in 0..12 {
+                let p = Point3::new(
+                    -55.0 + 9.7 * i as f64,
+                    -13.0 + 5.3 * j as f64,
+                    -5.0 + 9.9 * k as f64,
+                );
+                for hit in [t.nearest(&p), t.best_containing(&p)] {
+                    eat(hit.segment.branch as u64);
+                    eat(hit.segment.segment as u64);
+                    for x in [
+                        hit.t,
+                        hit.radius_mm,
+                        hit.distance_mm,
+                        hit.arclength_mm,
+                        hit.point.x,
+                        hit.point.y,
+                        hit.point.z,
+                    ] {
+                        eat(x.to_bits());
+                    }
+                }
+                let loc = t.locate(&p);
+                eat(t
+                    .path_length(
+                        &loc,
+                        &TreeLocation {
+                            branch: 3,
+                            arclength_mm: 7.0,
+                        },
+                    )
+                    .to_bits());
+            }
+        }
+    }
+    for b in 0..t.branches().len() {
+        let f = t.frame_at(b, 3.3);
+        for x in [f.tangent, f.normal, f.binormal] {
+            eat(x.x.to_bits());
+            eat(x.y.to_bits());
+            eat(x.z.to_bits());
+        }
+    }
+    assert_eq!(h, 0xfb57_b5c9_39ab_77e8, "golden hash changed: {h:#018x}");
+}
