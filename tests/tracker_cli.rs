@@ -64,7 +64,15 @@ fn replayed_recording_is_echoed_in_order() {
     std::fs::write(&csv, text).unwrap();
 
     let mut echo = hmmarl()
-        .args(["tracker", "echo", "--json", "--count", "3", "--duration-s", "30"])
+        .args([
+            "tracker",
+            "echo",
+            "--json",
+            "--count",
+            "3",
+            "--duration-s",
+            "30",
+        ])
         .args(domain.args())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -79,7 +87,14 @@ fn replayed_recording_is_echoed_in_order() {
     let replay = hmmarl()
         .args(["tracker", "replay"])
         .arg(&csv)
-        .args(["--source", "camera", "--image-width-mm", "100", "--image-height-mm", "80"])
+        .args([
+            "--source",
+            "camera",
+            "--image-width-mm",
+            "100",
+            "--image-height-mm",
+            "80",
+        ])
         .args(domain.args())
         .output()
         .unwrap();
@@ -113,7 +128,10 @@ fn replayed_recording_is_echoed_in_order() {
     assert!(t2 - t0 >= 80_000_000, "{}", t2 - t0);
     let mut summary = String::new();
     std::io::Read::read_to_string(&mut stderr, &mut summary).unwrap();
-    assert!(summary.contains("received 3 rejected 0 missing 0"), "{summary}");
+    assert!(
+        summary.contains("received 3 rejected 0 missing 0"),
+        "{summary}"
+    );
     assert_eq!(domain.teardown(), Vec::<String>::new());
 }
 
@@ -127,6 +145,8 @@ fn operator_commands_reach_the_controller() {
             &settings.operator_service,
             Duration::from_secs(30),
         )
+        .unwrap()
+        .acknowledging()
         .unwrap();
         for (i, (arg, kind)) in [
             ("pause", CommandKind::Pause),
@@ -136,13 +156,22 @@ fn operator_commands_reach_the_controller() {
         .into_iter()
         .enumerate()
         {
-            let out = hmmarl()
+            // The CLI waits for the receipt, so it runs while this "controller" receives.
+            let child = hmmarl()
                 .args(["tracker", "operator", arg, "--sequence", &i.to_string()])
                 .args(domain.args())
-                .output()
+                .stderr(Stdio::piped())
+                .spawn()
                 .unwrap();
-            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-            match sub.wait(Duration::from_secs(10)).unwrap() {
+            let delivery = sub.wait(Duration::from_secs(10)).unwrap();
+            let out = child.wait_with_output().unwrap();
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            assert!(String::from_utf8_lossy(&out.stderr).contains("delivered"));
+            match delivery {
                 Delivery::Sample(r) => {
                     assert_eq!(r.value.kind, kind);
                     assert_eq!(r.value.sequence, i as u64);

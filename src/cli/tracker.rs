@@ -267,7 +267,10 @@ fn echo(
             }
             Delivery::Stale { silent_for, .. } => {
                 if !was_stale {
-                    eprintln!("stale: no valid sample for {:.0} ms", silent_for.as_secs_f64() * 1e3);
+                    eprintln!(
+                        "stale: no valid sample for {:.0} ms",
+                        silent_for.as_secs_f64() * 1e3
+                    );
                     was_stale = true;
                 }
             }
@@ -372,18 +375,32 @@ fn operator(
         .as_deref()
         .unwrap_or(&settings.operator_service);
     let publisher = OperatorPublisher::<ipc::Service>::new(&settings, service)
+        .and_then(|p| p.with_acknowledgements())
         .with_context(|| format!("cannot publish on {service:?}"))?;
     let wait = seconds("wait-subscriber-s", wait_subscriber_s)?;
     // A command nobody hears must not look delivered: the operator has to know.
     if !publisher.wait_for_subscribers(1, wait) {
-        bail!("no controller is listening on {service:?} (waited {wait_subscriber_s} s); command not sent");
+        bail!(
+            "no controller is listening on {service:?} (waited {wait_subscriber_s} s); command not sent"
+        );
     }
-    publisher.publish(&Operator {
+    let command = Operator {
         sequence,
         issue_time_ns: now_ns(),
         kind,
         override_velocity: [0.0; 4],
-    })?;
-    eprintln!("sent {} (sequence {sequence}) on {service:?}", kind.name());
+    };
+    // Unread samples vanish with their publisher, so wait for the receipt before exiting.
+    if !publisher.publish_acknowledged(&command, wait.max(Duration::from_millis(500)))? {
+        bail!(
+            "{} was sent on {service:?} but no subscriber confirmed it (is the controller's \
+             operator subscriber acknowledging?)",
+            kind.name()
+        );
+    }
+    eprintln!(
+        "{} (sequence {sequence}) delivered on {service:?}",
+        kind.name()
+    );
     Ok(())
 }

@@ -264,11 +264,33 @@ fn open_endpoints<S: IoxService, M: Message>(
     })
 }
 
+/// Name of the event service on which acknowledging subscribers confirm receipt.
+pub fn ack_service_name(service: &str) -> String {
+    format!("{service}/ack")
+}
+
+fn open_ack_event<S: IoxService>(
+    node: &Node<S>,
+    service: &str,
+) -> Result<event::PortFactory<S>, IpcError> {
+    let ack = ack_service_name(service);
+    let name = ServiceName::new(&ack).map_err(|e| IpcError::Setting {
+        setting: "service name",
+        value: ack.clone(),
+        reason: format!("{e:?}"),
+    })?;
+    node.service_builder(&name)
+        .event()
+        .open_or_create()
+        .map_err(iox_err("opening the acknowledgement service", &ack))
+}
+
 /// Sends messages of one kind and wakes the subscribers.
 pub struct Publisher<S: IoxService, M: Message> {
     // Ports first: fields drop in order, and ports must go before their service and node.
     publisher: IoxPublisher<S, M, ()>,
     notifier: Notifier<S>,
+    ack: Option<(Listener<S>, event::PortFactory<S>)>,
     endpoints: Endpoints<S, M>,
 }
 
@@ -289,8 +311,49 @@ impl<S: IoxService, M: Message> Publisher<S, M> {
         Ok(Self {
             publisher,
             notifier,
+            ack: None,
             endpoints,
         })
+    }
+
+    /// Also listens for receipts from acknowledging subscribers (see
+    /// [`Subscriber::acknowledging`]), for [`Publisher::publish_acknowledged`].
+    pub fn with_acknowledgements(mut self) -> Result<Self, IpcError> {
+        let factory = open_ack_event(&self.endpoints.node, &self.endpoints.name)?;
+        let listener = factory.listener_builder().create().map_err(iox_err(
+            "creating the acknowledgement listener",
+            &self.endpoints.name,
+        ))?;
+        self.ack = Some((listener, factory));
+        Ok(self)
+    }
+
+    /// Publishes `value` and waits up to `timeout` until an acknowledging subscriber has taken
+    /// it; `false` if none did. A sample that no subscriber has taken when its publisher goes is
+    /// lost (iceoryx2 reclaims it), so a one-shot sender (an operator command) must wait for
+    /// this before exiting. Needs [`Publisher::with_acknowledgements`].
+    pub fn publish_acknowledged(
+        &self,
+        value: &M::Value,
+        timeout: Duration,
+    ) -> Result<bool, IpcError> {
+        let name = &self.endpoints.name;
+        let Some((listener, _)) = &self.ack else {
+            return Err(IpcError::Setting {
+                setting: "acknowledgements",
+                value: name.clone(),
+                reason: "publisher was not created with_acknowledgements()".into(),
+            });
+        };
+        // Forget receipts of earlier samples.
+        listener
+            .try_wait(|_| {})
+            .map_err(iox_err("clearing acknowledgements", name))?;
+        self.publish(value)?;
+        let n = listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(iox_err("waiting for an acknowledgement", name))?;
+        Ok(n > 0)
     }
 
     /// Encodes and sends `value`, then notifies the subscribers.
@@ -418,6 +481,7 @@ pub struct SubscriberStats {
 pub struct Subscriber<S: IoxService, M: Message> {
     subscriber: IoxSubscriber<S, M, ()>,
     listener: Listener<S>,
+    ack: Option<(Notifier<S>, event::PortFactory<S>)>,
     endpoints: Endpoints<S, M>,
     stale_after: Duration,
     started: Instant,
@@ -450,6 +514,7 @@ impl<S: IoxService, M: Message> Subscriber<S, M> {
         Ok(Self {
             subscriber,
             listener,
+            ack: None,
             endpoints,
             stale_after,
             started: Instant::now(),
@@ -459,6 +524,19 @@ impl<S: IoxService, M: Message> Subscriber<S, M> {
             stats: SubscriberStats::default(),
             _message: PhantomData,
         })
+    }
+
+    /// Confirms every valid sample it takes to publishers that wait for it
+    /// ([`Publisher::publish_acknowledged`]); the controller's operator-command subscriber
+    /// does this so that `hmmarl tracker operator` knows its command arrived.
+    pub fn acknowledging(mut self) -> Result<Self, IpcError> {
+        let factory = open_ack_event(&self.endpoints.node, &self.endpoints.name)?;
+        let notifier = factory.notifier_builder().create().map_err(iox_err(
+            "creating the acknowledgement notifier",
+            &self.endpoints.name,
+        ))?;
+        self.ack = Some((notifier, factory));
+        Ok(self)
     }
 
     /// Takes one pending sample, if any, without waiting.
@@ -506,6 +584,11 @@ impl<S: IoxService, M: Message> Subscriber<S, M> {
         self.stats.missing += gap;
         self.stats.out_of_order += u64::from(out_of_order);
         self.last_valid = Some(Instant::now());
+        if let Some((notifier, _)) = &self.ack {
+            // A failed receipt only makes the sender report "not acknowledged"; the sample
+            // itself is valid and delivered.
+            let _ = notifier.notify();
+        }
         Delivery::Sample(Received {
             value,
             info: SampleInfo {

@@ -231,3 +231,41 @@ fn controller_status_round_trips() {
     publ.publish(&status).unwrap();
     assert_eq!(sample(sub.wait(LONG).unwrap()).value, status);
 }
+
+#[test]
+fn acknowledged_publish_reports_whether_a_subscriber_took_it() {
+    let world = World::new("ack");
+    let s = &world.settings;
+    let publ = OperatorPublisher::<local::Service>::new(s, &s.operator_service)
+        .unwrap()
+        .with_acknowledgements()
+        .unwrap();
+    let command = Operator {
+        sequence: 0,
+        issue_time_ns: now_ns(),
+        kind: CommandKind::Abort,
+        override_velocity: [0.0; 4],
+    };
+    // Nobody listening: not acknowledged.
+    assert!(
+        !publ
+            .publish_acknowledged(&command, Duration::from_millis(50))
+            .unwrap()
+    );
+    // The local service works between threads of one process; each thread has its own node.
+    let thread_settings = s.clone();
+    let receiver = std::thread::spawn(move || {
+        let s = thread_settings;
+        let mut sub = OperatorSubscriber::<local::Service>::new(&s, &s.operator_service, LONG)
+            .unwrap()
+            .acknowledging()
+            .unwrap();
+        sample(sub.wait(LONG).unwrap()).value.kind
+    });
+    assert!(publ.wait_for_subscribers(1, LONG));
+    assert!(publ.publish_acknowledged(&command, LONG).unwrap());
+    assert_eq!(receiver.join().unwrap(), CommandKind::Abort);
+    // A plain publisher cannot wait for receipts.
+    let plain = OperatorPublisher::<local::Service>::new(s, &s.operator_service).unwrap();
+    assert!(plain.publish_acknowledged(&command, LONG).is_err());
+}
