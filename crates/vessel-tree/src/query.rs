@@ -225,7 +225,15 @@ impl Bvh {
     }
 
     /// Global index, `t` and clearance of the segment with the largest clearance at `p`.
-    fn best_containing(&self, segments: &[Segment], p: &Point3<f64>) -> (u32, f64, f64) {
+    ///
+    /// With a finite `stop_above`, returns as soon as some segment's clearance exceeds it (the
+    /// result is then that segment, not necessarily the best): `inside_lumen` needs only one.
+    fn best_containing(
+        &self,
+        segments: &[Segment],
+        p: &Point3<f64>,
+        stop_above: f64,
+    ) -> (u32, f64, f64) {
         let pa = [p.x, p.y, p.z];
         let mut best = (u32::MAX, 0.0, f64::NEG_INFINITY);
         let mut stack = [(0u32, f64::INFINITY); STACK];
@@ -244,6 +252,9 @@ impl Bvh {
                     if c > best.2 || (c == best.2 && g < best.0) {
                         best = (g, t, c);
                     }
+                }
+                if best.2 > stop_above {
+                    return best;
                 }
             } else {
                 let l = ni + 1;
@@ -411,7 +422,10 @@ impl VesselTree {
     /// the point is in (at a bifurcation, whichever tube has more room around the point);
     /// outside, the tube whose wall is nearest in that sense.
     pub fn best_containing(&self, p: &Point3<f64>) -> CenterlineHit {
-        let (g, t, _) = self.cache.bvh.best_containing(&self.cache.segments, p);
+        let (g, t, _) = self
+            .cache
+            .bvh
+            .best_containing(&self.cache.segments, p, f64::INFINITY);
         self.hit(g, t, p)
     }
 
@@ -419,12 +433,21 @@ impl VesselTree {
     /// `> 0` inside the union of the branch tubes (bifurcations included). Not finite (and so
     /// never inside) for a non-finite point.
     pub fn lumen_clearance(&self, p: &Point3<f64>) -> f64 {
-        self.cache.bvh.best_containing(&self.cache.segments, p).2
+        self.cache
+            .bvh
+            .best_containing(&self.cache.segments, p, f64::INFINITY)
+            .2
     }
 
     /// Whether `p` is strictly inside the lumen (clearance > 0).
+    ///
+    /// Same answer as `lumen_clearance(p) > 0.0`, but stops at the first containing tube.
     pub fn inside_lumen(&self, p: &Point3<f64>) -> bool {
-        self.lumen_clearance(p) > 0.0
+        self.cache
+            .bvh
+            .best_containing(&self.cache.segments, p, 0.0)
+            .2
+            > 0.0
     }
 
     /// [`VesselTree::best_containing`] for the physics loop: starts from `hint` (the segment

@@ -365,6 +365,7 @@ fn queries_match_brute_force_on_a_tortuous_tree() {
     let t = core_support::realistic_tree();
     // A deterministic cloud of points around every branch (inside and outside the lumen).
     let mut checked = 0;
+    let mut inside = 0;
     for b in 0..t.branches().len() {
         let len = t.length_mm(b);
         for k in 0..40 {
@@ -385,11 +386,23 @@ fn queries_match_brute_force_on_a_tortuous_tree() {
                     best,
                     "best at {p:?}"
                 );
+                // The early-exit inside test agrees with the full maximum.
+                assert_eq!(
+                    t.inside_lumen(&p),
+                    t.lumen_clearance(&p) > 0.0,
+                    "inside at {p:?}"
+                );
+                inside += usize::from(t.inside_lumen(&p));
                 checked += 1;
             }
         }
     }
     assert_eq!(checked, 21 * 40 * 4);
+    // Both cases occur (offsets up to ~2 radii put some points outside).
+    assert!(
+        inside > checked / 4 && inside < checked,
+        "{inside} of {checked} inside"
+    );
 }
 
 #[test]
