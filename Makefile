@@ -2,10 +2,13 @@
 # Everything it needs (Rust builds, the Python venv and packages) is set up here.
 SHELL := /bin/bash
 CARGO ?= cargo
+PYTHON ?= python3.11
+VENV := .venv
+VENV_PYTHON := $(VENV)/bin/python
 
-.PHONY: test fmt-check clippy rust-test
+.PHONY: test fmt-check clippy rust-test python-env python-test
 
-test: fmt-check clippy rust-test
+test: fmt-check clippy rust-test python-test
 	@echo "make test: all checks passed"
 
 fmt-check:
@@ -16,3 +19,22 @@ clippy:
 
 rust-test:
 	$(CARGO) test --locked
+
+# The venv under .venv/ with the pinned tools; redone when requirements-dev.txt changes.
+python-env: $(VENV)/.requirements-installed
+
+$(VENV)/.requirements-installed: requirements-dev.txt
+	test -x $(VENV_PYTHON) || $(PYTHON) -m venv $(VENV)
+	$(VENV_PYTHON) -m pip install --quiet -r requirements-dev.txt
+	touch $@
+
+# Builds and installs the `hmmarl` package (maturin, release) into the venv, then runs pytest
+# over the directories listed in pytest.ini. The Rust artifacts of the package live in
+# target/py-train so reinstalling after a change is incremental. Exit status 5 (no tests
+# collected) is not a failure.
+python-test: python-env
+	CARGO_TARGET_DIR=$(CURDIR)/target/py-train $(VENV_PYTHON) -m pip install --quiet \
+		--no-build-isolation --no-deps --force-reinstall ./crates/py-train
+	OMP_NUM_THREADS=1 $(VENV_PYTHON) -m pytest; status=$$?; \
+		if [ $$status -eq 5 ]; then echo "pytest: no Python tests collected"; exit 0; fi; \
+		exit $$status
