@@ -82,7 +82,10 @@ fn check_and_jog_against_sim_firmware() {
         "20",
     ]);
     assert!(ok, "jog failed: {err}");
-    assert!(out.contains("jogged wire-translation by 5.0000 mm"), "{out}");
+    assert!(
+        out.contains("jogged wire-translation by 5.0000 mm"),
+        "{out}"
+    );
     assert!(out.contains("168000 steps"), "{out}");
 
     // The board kept its state for the next client.
@@ -127,9 +130,7 @@ fn bad_arguments_give_one_clear_error() {
     assert!(err.contains("/dev/null-does-not-exist"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 
-    let (ok, _, err) = hmmarl(&[
-        "robot", "jog", "--port", "x", "--axis", "wire", "--mm", "1",
-    ]);
+    let (ok, _, err) = hmmarl(&["robot", "jog", "--port", "x", "--axis", "wire", "--mm", "1"]);
     assert!(!ok);
     assert!(err.contains("unknown axis"), "{err}");
 }

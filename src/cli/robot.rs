@@ -138,9 +138,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .iter()
                 .any(|(k, v)| k == "EMERGENCY_PARSER" && *v)
             {
-                println!(
-                    "warning: EMERGENCY_PARSER is off: M410/M112 wait behind queued commands"
-                );
+                println!("warning: EMERGENCY_PARSER is off: M410/M112 wait behind queued commands");
             }
             print_position(&d);
             Ok(())
@@ -223,8 +221,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     "start position wire {wire_mm} mm, catheter {catheter_mm} mm is outside the limits or the carriage gap"
                 );
             }
-            let (path, sim) = spawn_pty_sim(cfg.clone(), speedup)
-                .context("cannot create a pseudo-terminal")?;
+            let (path, sim) =
+                spawn_pty_sim(cfg.clone(), speedup).context("cannot create a pseudo-terminal")?;
             let mut start = vec![0.0; cfg.axes.len()];
             for (i, ax) in cfg.axes.iter().enumerate() {
                 if ax.letter == wire.letter {
@@ -237,7 +235,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let mut out = std::io::stdout();
             writeln!(out, "{path}")?;
             out.flush()?;
-            eprintln!("SimMarlin ({}) serving on {path}; Ctrl-C to stop", model.name);
+            eprintln!(
+                "SimMarlin ({}) serving on {path}; Ctrl-C to stop",
+                model.name
+            );
             loop {
                 std::thread::sleep(Duration::from_millis(200));
                 if sim.with(|s| s.is_halted()) {

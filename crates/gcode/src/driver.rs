@@ -534,7 +534,6 @@ impl Drop for Driver {
     }
 }
 
-
 struct IoThread {
     port: Box<dyn Transport>,
     dialect: Box<dyn Dialect>,

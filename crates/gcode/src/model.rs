@@ -374,12 +374,7 @@ impl RobotModel {
         };
         // Both carriages at their home (minimum) positions must respect the gap, otherwise
         // homing itself would crash them.
-        let home = [
-            model.axes[0].min,
-            0.0,
-            model.axes[2].min,
-            0.0,
-        ];
+        let home = [model.axes[0].min, 0.0, model.axes[2].min, 0.0];
         if model.carriage_gap_mm(&home) < model.min_carriage_gap_mm {
             return Err(invalid(
                 "min_carriage_gap_mm",

@@ -252,8 +252,7 @@ impl MotionPlanner {
         let mut target_steps = [0i64; 4];
         for (i, spec) in m.axes.iter().enumerate() {
             let lo = (spec.min * spec.steps_per_unit - 1e-9).ceil() as i64 + SAFETY_MARGIN_STEPS;
-            let hi =
-                (spec.max * spec.steps_per_unit + 1e-9).floor() as i64 - SAFETY_MARGIN_STEPS;
+            let hi = (spec.max * spec.steps_per_unit + 1e-9).floor() as i64 - SAFETY_MARGIN_STEPS;
             let (lo, hi) = (lo.min(self.steps[i]), hi.max(self.steps[i]));
             target_steps[i] = ((target[i] * spec.steps_per_unit).round() as i64).clamp(lo, hi);
         }
@@ -267,8 +266,8 @@ impl MotionPlanner {
             m.carriage_gap_mm(&u)
         };
         let start_gap = gap_of(&self.steps);
-        let margin_mm = SAFETY_MARGIN_STEPS as f64
-            * (m.axes[0].microstep() + m.axes[2].microstep());
+        let margin_mm =
+            SAFETY_MARGIN_STEPS as f64 * (m.axes[0].microstep() + m.axes[2].microstep());
         let mut guard = 0;
         while gap_of(&target_steps) < (gmin + margin_mm).min(start_gap) - 1e-9 && guard < 256 {
             if target_steps[0] > self.steps[0] {
@@ -339,7 +338,9 @@ impl MotionPlanner {
         }
         Ok(PlannedMove {
             g1,
-            settle: cmd.settle.then(|| format!("G4 P{}", (SETTLE_S * 1000.0) as u32)),
+            settle: cmd
+                .settle
+                .then(|| format!("G4 P{}", (SETTLE_S * 1000.0) as u32)),
             delta_steps,
             target_steps,
             planned_duration_s,
@@ -429,7 +430,6 @@ mod tests {
 
     #[test]
     fn rotation_only_moves_use_degrees() {
-        let m = RobotModel::study_robot();
         assert_eq!(move_length(&[0.0, 3.0, 0.0, 4.0]), 5.0);
         assert_eq!(move_length(&[3.0, 100.0, 4.0, 0.0]), 5.0);
     }
@@ -445,7 +445,11 @@ mod tests {
             })
             .unwrap();
         assert_eq!(mv.target_steps[0], SAFETY_MARGIN_STEPS);
-        assert!(mv.clamps.iter().any(|c| matches!(c, Clamp::SoftLimit { .. })));
+        assert!(
+            mv.clamps
+                .iter()
+                .any(|c| matches!(c, Clamp::SoftLimit { .. }))
+        );
     }
 
     #[test]
@@ -461,7 +465,11 @@ mod tests {
             .unwrap();
         let gap = 100.0 + p.position_units()[2] - p.position_units()[0];
         assert!(gap >= 40.0 - 1e-9, "gap {gap}");
-        assert!(mv.clamps.iter().any(|c| matches!(c, Clamp::CarriageGap { .. })));
+        assert!(
+            mv.clamps
+                .iter()
+                .any(|c| matches!(c, Clamp::CarriageGap { .. }))
+        );
         assert_eq!(mv.settle.as_deref(), Some("G4 P500"));
     }
 

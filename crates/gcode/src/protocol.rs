@@ -19,7 +19,7 @@ pub fn checksum(bytes: &[u8]) -> u8 {
 pub fn frame_numbered(line_number: u32, command: &str) -> String {
     let mut body = format!("N{line_number} {command}");
     let cs = checksum(body.as_bytes());
-    let _ = write!(body, "*{cs}\n");
+    let _ = writeln!(body, "*{cs}");
     body
 }
 

@@ -945,9 +945,9 @@ impl SimMarlin {
         }
         let inverse_secs = feed_per_s / millimeters;
         let mut speed_factor: f64 = 1.0;
-        for i in 0..n {
-            let cs = (dist[i] * inverse_secs).abs();
-            let max_fr = self.cfg.axes[i].max_feedrate;
+        for (d, ax) in dist.iter().zip(&self.cfg.axes) {
+            let cs = (d * inverse_secs).abs();
+            let max_fr = ax.max_feedrate;
             if cs > max_fr {
                 speed_factor = speed_factor.min(max_fr / cs);
             }
@@ -956,11 +956,10 @@ impl SimMarlin {
         // Acceleration in steps/s² along the dominant axis, as Marlin computes it.
         let steps_per_mm = event_count as f64 / millimeters;
         let mut accel_steps = (self.cfg.travel_acceleration * steps_per_mm).ceil();
-        for i in 0..n {
-            let s = steps[i].unsigned_abs();
+        for (st, ax) in steps.iter().zip(&self.cfg.axes) {
+            let s = st.unsigned_abs();
             if s > 0 {
-                let max_steps =
-                    self.cfg.axes[i].max_acceleration * self.cfg.axes[i].steps_per_unit;
+                let max_steps = ax.max_acceleration * ax.steps_per_unit;
                 accel_steps = accel_steps.min(max_steps * event_count as f64 / s as f64);
             }
         }
@@ -1046,7 +1045,10 @@ mod tests {
         assert!((b.duration_s - (1.0 + 10.0 / 2000.0)).abs() < 1e-9, "{b:?}");
         s.advance(5.0);
         let out = roundtrip(&mut s, &frame_numbered(3, "M114"));
-        assert!(out.starts_with("X:10.00 Y:0.00 Z:0.00 A:0.00 B:0.00 Count X:16000"), "{out}");
+        assert!(
+            out.starts_with("X:10.00 Y:0.00 Z:0.00 A:0.00 B:0.00 Count X:16000"),
+            "{out}"
+        );
     }
 
     #[test]

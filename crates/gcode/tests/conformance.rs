@@ -50,10 +50,8 @@ fn suite(link: Link) {
             let spec = model.axis(a);
             let noise = rng.random_range(-0.6..0.6) * spec.max_speed_per_s;
             // Pull back towards the start so the walk stays inside the limits and the gap.
-            v[i] = (noise - 3.0 * (integrated[i] - start[i])).clamp(
-                -0.7 * spec.max_speed_per_s,
-                0.7 * spec.max_speed_per_s,
-            );
+            v[i] = (noise - 3.0 * (integrated[i] - start[i]))
+                .clamp(-0.7 * spec.max_speed_per_s, 0.7 * spec.max_speed_per_s);
         }
         let cmd = StepCommand {
             velocity: v,

@@ -47,8 +47,8 @@ fn exactly_once(link: Link, seed: u64) {
         let cmd = random_step(&mut rng, &integrated, &home);
         let mv = step_blocking(&mut d, &cmd).expect("step");
         assert!(mv.clamps.is_empty(), "{:?}", mv.clamps);
-        for i in 0..4 {
-            integrated[i] += cmd.velocity[i] * cmd.duration_s;
+        for (p, v) in integrated.iter_mut().zip(cmd.velocity) {
+            *p += v * cmd.duration_s;
         }
     }
     let rec = d.sync(Duration::from_secs(30)).expect("sync under faults");
@@ -143,7 +143,10 @@ fn silent_board_ends_in_safe_state_within_the_timeout() {
             timeout_ms,
         } => {
             assert_eq!(timeout_ms, dcfg.link_timeout.as_millis() as u64);
-            assert!(silent_ms >= timeout_ms && silent_ms < timeout_ms + 100, "{silent_ms}");
+            assert!(
+                silent_ms >= timeout_ms && silent_ms < timeout_ms + 100,
+                "{silent_ms}"
+            );
         }
         other => panic!("expected LinkTimeout, got {other:?}"),
     }
@@ -170,7 +173,12 @@ fn disconnect_ends_in_typed_error_at_once() {
         let model = RobotModel::study_robot();
         let cfg = SimConfig::from_model(&model);
         let dcfg = test_config();
-        let (mut d, sim) = connect(link, cfg, &sim_position(100.0, 200.0, 0.0, 0.0), dcfg.clone());
+        let (mut d, sim) = connect(
+            link,
+            cfg,
+            &sim_position(100.0, 200.0, 0.0, 0.0),
+            dcfg.clone(),
+        );
         for _ in 0..20 {
             step_blocking(
                 &mut d,
@@ -228,8 +236,8 @@ fn short_stall_and_long_busy_period_are_survived() {
             settle: false,
         };
         step_blocking(&mut d, &cmd).expect("no failure during stall or busy period");
-        for i in 0..4 {
-            integrated[i] += cmd.velocity[i] * cmd.duration_s;
+        for (p, v) in integrated.iter_mut().zip(cmd.velocity) {
+            *p += v * cmd.duration_s;
         }
     }
     let rec = d.sync(Duration::from_secs(30)).expect("sync");

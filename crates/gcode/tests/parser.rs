@@ -87,7 +87,8 @@ fn m114_classic() {
 
 #[test]
 fn m114_with_extra_axes_and_spaced_counts() {
-    let line = "X:300.00 Y:350.00 Z:0.00 A:-12.34 B:720.00 Count X: 480000 Y:560000 Z:0 A:-110 B:6400";
+    let line =
+        "X:300.00 Y:350.00 Z:0.00 A:-12.34 B:720.00 Count X: 480000 Y:560000 Z:0 A:-110 B:6400";
     let p = parse_m114(line).unwrap();
     assert_eq!(
         p.positions,
@@ -101,7 +102,13 @@ fn m114_with_extra_axes_and_spaced_counts() {
     );
     assert_eq!(
         p.counts,
-        vec![('X', 480000), ('Y', 560000), ('Z', 0), ('A', -110), ('B', 6400)]
+        vec![
+            ('X', 480000),
+            ('Y', 560000),
+            ('Z', 0),
+            ('A', -110),
+            ('B', 6400)
+        ]
     );
 }
 

@@ -36,6 +36,9 @@ fn sequential_clients_share_one_board() {
         last = Some(rec.firmware_steps);
         drop(d);
     }
-    assert_eq!(last.unwrap()[0], (10.0 * 1600.0 + 3.0 * 5.0 * 1600.0) as i64);
+    assert_eq!(
+        last.unwrap()[0],
+        (10.0 * 1600.0 + 3.0 * 5.0 * 1600.0) as i64
+    );
     sim.stop();
 }
