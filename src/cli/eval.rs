@@ -1,18 +1,416 @@
-//! `hmmarl eval ...` subcommands.
+//! `hmmarl eval ...`: evaluation of agents (HM-MARL or single agent) or of the privileged
+//! expert on the study's tasks, the paired comparison of two evaluations, and the environment
+//! throughput benchmark.
+//!
+//! `hmmarl eval [--agents DIR|expert] [--mode hm|sa] [--task T ...] [--anatomy A ...]
+//! [--episodes N] [--seed S] [--json] [--out FILE]` prints the study's table (Markdown) or, with
+//! `--json`, the full JSON report (summaries and every episode). Episode `i` of every task and
+//! anatomy uses seed `S + i`, so two evaluations with the same seed pair up episode by episode.
 
-use clap::Subcommand;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use clap::{Subcommand, ValueEnum};
+use nav_env::eval::{Controller, run_episode};
+use nav_env::metrics::{self, EpisodeRecord, TaskComparison, TaskSummary};
+use nav_env::{EnvOptions, Expert, Mode, NavEnv, SubTask, Task};
+use serde::{Deserialize, Serialize};
+use tsm::{Agent, AgentError, Hierarchy};
+use vessel_tree::VesselTree;
 
 /// Arguments of `hmmarl eval`.
 #[derive(Debug, clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct Args {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    #[command(flatten)]
+    run: RunArgs,
 }
 
 #[derive(Debug, Subcommand)]
-enum Command {}
+enum Command {
+    /// Two-tailed paired t-tests per task between two JSON reports of `hmmarl eval --json`.
+    Compare {
+        /// First report (A).
+        a: PathBuf,
+        /// Second report (B); differences are A - B.
+        b: PathBuf,
+        /// Print JSON instead of the Markdown table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Environment steps per second (expert-driven, one core) next to the bare simulator's.
+    Bench {
+        /// Task to drive.
+        #[arg(long, default_value = "A123R")]
+        task: String,
+        /// Anatomy (preset name or JSON file).
+        #[arg(long, default_value = "patient-01")]
+        anatomy: String,
+        /// Environment steps to time.
+        #[arg(long, default_value_t = 1000)]
+        steps: u32,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum ModeArg {
+    /// HM-MARL: one agent per sub-task, chained by the TSM.
+    Hm,
+    /// Single agent for the whole task.
+    Sa,
+}
+
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    /// `expert`, or a directory of exported policies: `<SUBTASK>.safetensors` (A1, A2R, A2L,
+    /// A3R, A3L) for `--mode hm`, `<TASK>.safetensors` for `--mode sa`.
+    #[arg(long, default_value = "expert")]
+    agents: String,
+    /// How agents are organised.
+    #[arg(long, value_enum, default_value = "hm")]
+    mode: ModeArg,
+    /// Tasks (repeatable; default: the six long tasks).
+    #[arg(long = "task")]
+    tasks: Vec<String>,
+    /// Anatomies: preset names (`patient-01`..`patient-10`, `phantom`; loaded from
+    /// `assets/vessels/<name>.json` when that file exists, generated otherwise) or JSON files.
+    #[arg(long = "anatomy")]
+    anatomies: Vec<String>,
+    /// Episodes per task and anatomy.
+    #[arg(long, default_value_t = 50)]
+    episodes: u32,
+    /// Seed of the first episode.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Step limit per episode (default: the study's 1500).
+    #[arg(long)]
+    max_steps: Option<u32>,
+    /// Print the JSON report instead of the Markdown table.
+    #[arg(long)]
+    json: bool,
+    /// Also write the JSON report to this file.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// The JSON report of an evaluation. Contains no timings, so it is a pure function of the
+/// arguments.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Report {
+    format: String,
+    agents: String,
+    mode: ModeArg,
+    seed: u64,
+    episodes_per_task: u32,
+    max_steps: u32,
+    summaries: Vec<TaskSummary>,
+    episodes: Vec<EpisodeRecord>,
+}
+
+const REPORT_FORMAT: &str = "hmmarl-eval-1";
 
 /// Runs `hmmarl eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    match args.command {}
+    match args.command {
+        Some(Command::Compare { a, b, json }) => compare(&a, &b, json),
+        Some(Command::Bench {
+            task,
+            anatomy,
+            steps,
+            json,
+        }) => bench(&task, &anatomy, steps, json),
+        None => evaluate(args.run),
+    }
+}
+
+fn evaluate(args: RunArgs) -> anyhow::Result<()> {
+    let tasks: Vec<Task> = if args.tasks.is_empty() {
+        Task::LONG.to_vec()
+    } else {
+        args.tasks
+            .iter()
+            .map(|t| t.parse::<Task>())
+            .collect::<Result<_, _>>()?
+    };
+    let anatomies = if args.anatomies.is_empty() {
+        vec!["patient-01".to_owned()]
+    } else {
+        args.anatomies.clone()
+    };
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let mut options = EnvOptions::evaluation();
+    options.mode = match args.mode {
+        ModeArg::Hm => Mode::Hm,
+        ModeArg::Sa => Mode::Sa,
+    };
+    if let Some(m) = args.max_steps {
+        if m == 0 {
+            bail!("--max-steps must be at least 1");
+        }
+        options.limits.max_steps = m;
+    }
+    let mut records = Vec::new();
+    for anatomy in &anatomies {
+        let tree = load_anatomy(anatomy)?;
+        let mut env = NavEnv::new(tree, options.clone())
+            .with_context(|| format!("setting up the environment on `{anatomy}`"))?;
+        for &task in &tasks {
+            let mut controller = ControllerBox::new(&args.agents, args.mode, task)?;
+            for i in 0..args.episodes {
+                let seed = args.seed + u64::from(i);
+                let record = controller
+                    .run(&mut env, task, seed)
+                    .with_context(|| format!("{task} on `{anatomy}`, seed {seed}"))?;
+                tracing::info!(task = task.name(), anatomy, seed, end = ?record.end, steps = record.steps, "episode");
+                records.push(record);
+            }
+        }
+    }
+    let report = Report {
+        format: REPORT_FORMAT.to_owned(),
+        agents: args.agents.clone(),
+        mode: args.mode,
+        seed: args.seed,
+        episodes_per_task: args.episodes,
+        max_steps: options.limits.max_steps,
+        summaries: metrics::summarise(&records),
+        episodes: records,
+    };
+    let json = serde_json::to_string_pretty(&report)?;
+    if let Some(path) = &args.out {
+        std::fs::write(path, format!("{json}\n"))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.json {
+        println!("{json}");
+    } else {
+        print!("{}", metrics::markdown_table(&report.summaries));
+    }
+    Ok(())
+}
+
+/// Loads an anatomy: a JSON file path, `assets/vessels/<name>.json`, or a generator preset.
+fn load_anatomy(spec: &str) -> anyhow::Result<VesselTree> {
+    let as_path = Path::new(spec);
+    if spec.ends_with(".json") || as_path.is_file() {
+        return VesselTree::load(as_path).with_context(|| format!("loading anatomy {spec}"));
+    }
+    let asset = Path::new("assets/vessels").join(format!("{spec}.json"));
+    if asset.is_file() {
+        return VesselTree::load(&asset).with_context(|| format!("loading {}", asset.display()));
+    }
+    let preset = vessel_tree::generator::find_preset(spec)
+        .with_context(|| format!("`{spec}` is neither a JSON file nor a known anatomy preset"))?;
+    tracing::info!(anatomy = spec, "no asset file; generating the preset");
+    vessel_tree::generator::generate_preset(&preset)
+        .with_context(|| format!("generating anatomy preset `{spec}`"))
+}
+
+/// A policy-runtime policy as a TSM agent.
+struct PolicyAgent {
+    name: String,
+    policy: policy_runtime::Policy,
+}
+
+impl Agent for PolicyAgent {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn reset(&mut self) {
+        self.policy.reset();
+    }
+    fn act(&mut self, observation: &[f32], action: &mut [f32; 4]) -> Result<(), AgentError> {
+        self.policy
+            .act(observation, action)
+            .map_err(|e| AgentError::Other {
+                agent: self.name.clone(),
+                message: e.to_string(),
+            })
+    }
+}
+
+/// The expert, or the agents of one task loaded from a directory.
+enum ControllerBox {
+    Expert(Expert),
+    Agents(Hierarchy<Box<dyn Agent>>),
+}
+
+impl ControllerBox {
+    fn new(agents: &str, mode: ModeArg, task: Task) -> anyhow::Result<Self> {
+        if agents == "expert" {
+            return Ok(Self::Expert(Expert::new(EnvOptions::evaluation().expert)));
+        }
+        let dir = Path::new(agents);
+        if !dir.is_dir() {
+            bail!("--agents `{agents}` is neither `expert` nor a directory");
+        }
+        let load = |name: &str| -> anyhow::Result<Box<dyn Agent>> {
+            let path = dir.join(format!("{name}.safetensors"));
+            let policy = policy_runtime::Policy::from_path(&path)
+                .with_context(|| format!("loading agent {}", path.display()))?;
+            Ok(Box::new(PolicyAgent {
+                name: name.to_owned(),
+                policy,
+            }))
+        };
+        let list: Vec<Box<dyn Agent>> = match mode {
+            // Indexed by sub-task (the plan's agent index); only the task's stages are loaded,
+            // the others are placeholders that are never asked to act.
+            ModeArg::Hm => SubTask::ALL
+                .iter()
+                .map(|s| {
+                    if task.stages().contains(s) {
+                        load(s.name())
+                    } else {
+                        Ok(Box::new(Unused(s.name())) as Box<dyn Agent>)
+                    }
+                })
+                .collect::<anyhow::Result<_>>()?,
+            ModeArg::Sa => vec![load(task.name())?],
+        };
+        Ok(Self::Agents(Hierarchy::new(list)))
+    }
+
+    fn run(&mut self, env: &mut NavEnv, task: Task, seed: u64) -> anyhow::Result<EpisodeRecord> {
+        let mut c = match self {
+            Self::Expert(e) => Controller::Expert(e),
+            Self::Agents(h) => Controller::Agents(h),
+        };
+        Ok(run_episode(env, task, seed, &mut c)?)
+    }
+}
+
+/// Placeholder for a sub-task agent the task does not use.
+struct Unused(&'static str);
+
+impl Agent for Unused {
+    fn name(&self) -> &str {
+        self.0
+    }
+    fn reset(&mut self) {}
+    fn act(&mut self, _: &[f32], _: &mut [f32; 4]) -> Result<(), AgentError> {
+        Err(AgentError::Other {
+            agent: self.0.to_owned(),
+            message: "this sub-task's agent was not loaded for this task".into(),
+        })
+    }
+}
+
+fn read_report(path: &Path) -> anyhow::Result<Report> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let report: Report = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not an `hmmarl eval --json` report", path.display()))?;
+    if report.format != REPORT_FORMAT {
+        bail!(
+            "{}: report format `{}`, expected `{REPORT_FORMAT}`",
+            path.display(),
+            report.format
+        );
+    }
+    Ok(report)
+}
+
+fn compare(a: &Path, b: &Path, json: bool) -> anyhow::Result<()> {
+    let (ra, rb) = (read_report(a)?, read_report(b)?);
+    let comparisons: Vec<TaskComparison> = metrics::compare(&ra.episodes, &rb.episodes)
+        .with_context(|| format!("pairing {} with {}", a.display(), b.display()))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&comparisons)?);
+    } else {
+        print!("{}", metrics::comparison_table(&comparisons));
+    }
+    Ok(())
+}
+
+#[derive(Debug, Serialize)]
+struct BenchReport {
+    task: String,
+    anatomy: String,
+    steps: u32,
+    env_steps_per_s: f64,
+    bare_sim_steps_per_s: f64,
+    machine_note: &'static str,
+}
+
+/// Times `steps` expert-driven environment steps (reset when an episode ends), then replays
+/// the same actions on a bare simulator from the same start (the insertion for tasks that start
+/// there) to give the simulator's own figure.
+fn bench(task: &str, anatomy: &str, steps: u32, json: bool) -> anyhow::Result<()> {
+    let task: Task = task.parse()?;
+    if task.stages()[0] != SubTask::A1 {
+        bail!("the benchmark needs a task starting at the insertion (A1, A12R/L, A123R/L)");
+    }
+    let tree = load_anatomy(anatomy)?;
+    let options = EnvOptions::evaluation();
+    let mut env = NavEnv::new(tree, options.clone())?;
+    let mut expert = Expert::new(options.expert);
+    let mut actions = Vec::with_capacity(steps as usize);
+    let mut env_time = 0.0;
+    let mut seed = 0;
+    env.reset(task, seed)?;
+    let mut segments = vec![Vec::new()];
+    while actions.len() < steps as usize {
+        let a = env.act_expert(&mut expert)?;
+        let t0 = Instant::now();
+        let out = env.step(&a)?;
+        env_time += t0.elapsed().as_secs_f64();
+        actions.push(a);
+        segments.last_mut().expect("non-empty").push(a);
+        if out.terminated || out.truncated {
+            seed += 1;
+            expert.reset();
+            env.reset(task, seed)?;
+            segments.push(Vec::new());
+        }
+    }
+    // Bare simulator: same actions, same starts (fresh simulator per episode segment).
+    let sim0 = env.simulator().context("no simulator")?;
+    let (lumen, devices, params) = (sim0.lumen().clone(), sim0.devices().clone(), *sim0.params());
+    let mut sim_time = 0.0;
+    for seg in &segments {
+        let mut sim = rod_sim::Simulator::new(lumen.clone(), devices.clone(), params);
+        for a in seg {
+            let action = rod_sim::Action {
+                guidewire: rod_sim::DeviceAction {
+                    translation_mm_s: f64::from(a[0]) * params.max_translation_mm_s,
+                    rotation_deg_s: f64::from(a[1]) * params.max_rotation_deg_s,
+                },
+                catheter: rod_sim::DeviceAction {
+                    translation_mm_s: f64::from(a[2]) * params.max_translation_mm_s,
+                    rotation_deg_s: f64::from(a[3]) * params.max_rotation_deg_s,
+                },
+            };
+            let t0 = Instant::now();
+            sim.step(&action);
+            sim_time += t0.elapsed().as_secs_f64();
+        }
+    }
+    let report = BenchReport {
+        task: task.name().to_owned(),
+        anatomy: anatomy.to_owned(),
+        steps,
+        env_steps_per_s: f64::from(steps) / env_time.max(1e-12),
+        bare_sim_steps_per_s: f64::from(steps) / sim_time.max(1e-12),
+        machine_note: "one thread; build profile as invoked",
+    };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "{} on {}: {} env steps, {:.1} env steps/s, bare simulator {:.1} steps/s",
+            report.task, report.anatomy, steps, report.env_steps_per_s, report.bare_sim_steps_per_s
+        );
+    }
+    Ok(())
 }

@@ -216,12 +216,18 @@ pub struct StepInfo {
     pub success: bool,
     /// Failure, if the episode failed.
     pub failure: Option<Failure>,
-    /// Whether the 2-D localisation agreed with the 3-D truth this step.
+    /// Whether the 2-D localisation agreed with the 3-D truth this step: the localised node
+    /// (`decision.tip_node`) is within max(5 mm, lumen radius) along the tree of `truth_node`.
     pub localisation_agrees: bool,
+    /// Graph node nearest the simulator's 3-D tip (the truth localisation is scored against).
+    pub truth_node: NodeId,
     /// The TSM's decision.
     pub decision: Decision,
     /// The solver's status.
     pub solver_status: SolveStatus,
+    /// The tracked image points the observation was built from `[tip, 2 mm, 4 mm]` (f32
+    /// precision, as a `TrackedTip` carries them).
+    pub tracked: [[f64; 2]; 3],
 }
 
 /// One step's result (Gymnasium style).
@@ -253,11 +259,13 @@ struct Tracker {
 
 impl Tracker {
     fn observe(&mut self, points: &[V3; 3]) -> [[f64; 2]; 3] {
-        let mut frame = points.map(|p| self.carm.project(p));
+        // Image coordinates travel as f32 (as in the tracker's `TrackedTip`), so simulation and
+        // robot loop feed the observation builder the same numbers.
+        let mut frame = points.map(|p| self.carm.project(p).map(|x| f64::from(x as f32)));
         if self.noise_mm > 0.0 {
             for p in &mut frame {
-                p[0] += self.noise_mm * normal(&mut self.rng);
-                p[1] += self.noise_mm * normal(&mut self.rng);
+                p[0] = f64::from((p[0] + self.noise_mm * normal(&mut self.rng)) as f32);
+                p[1] = f64::from((p[1] + self.noise_mm * normal(&mut self.rng)) as f32);
             }
         }
         self.buffer.push_back(frame);
@@ -299,6 +307,9 @@ struct Episode {
     switches: u32,
     end: Option<EpisodeEnd>,
     last_tracked: [[f64; 2]; 3],
+    /// The 3-D truth node of the tip, followed with continuity.
+    truth: NodeId,
+    scratch: (Vec<(NodeId, f64)>, Vec<(NodeId, NodeId, f64)>),
 }
 
 /// The navigation environment of one anatomy.
@@ -374,6 +385,14 @@ impl NavEnv {
     /// Name of the (unaugmented) anatomy.
     pub fn anatomy(&self) -> &str {
         self.base.tree.name()
+    }
+
+    /// The observation's normalisation box of the running episode's (possibly augmented)
+    /// anatomy, or of the base anatomy before the first reset.
+    pub fn image_bounds(&self) -> ImageBounds {
+        self.episode
+            .as_ref()
+            .map_or(self.base.bounds, |e| e.world.bounds)
     }
 
     /// Number of cached start states.
@@ -508,7 +527,12 @@ impl NavEnv {
             carm.project(v3(&decision.target.point_mm)),
             &mut obs,
         );
-        let truth = world.graph.nearest_node(&p3(sim.tracking_points()[0]));
+        let truth = follow_truth(
+            &world.graph,
+            start_node,
+            &p3(sim.tracking_points()[0]),
+            &mut (Vec::new(), Vec::new()),
+        );
         let initial = world.graph.distance_mm(truth, final_target.node);
         self.episode = Some(Episode {
             task,
@@ -531,6 +555,8 @@ impl NavEnv {
             switches: 0,
             end: None,
             last_tracked: tracked,
+            truth,
+            scratch: (Vec::new(), Vec::new()),
         });
         Ok(obs)
     }
@@ -572,10 +598,11 @@ impl NavEnv {
         let g = &e.world.graph;
         let tip = p3(points[0]);
         let truth = if tip.coords.iter().all(|c| c.is_finite()) {
-            g.nearest_node(&tip)
+            follow_truth(g, e.truth, &tip, &mut e.scratch)
         } else {
-            g.insertion()
+            e.truth
         };
+        e.truth = truth;
         let remaining = g.distance_mm(truth, e.final_target.node);
         let reached = failure.is_none()
             && target_reached(&tip, &e.final_target.point_mm, e.final_target.radius_mm);
@@ -638,8 +665,10 @@ impl NavEnv {
             success: reached,
             failure,
             localisation_agrees: agrees,
+            truth_node: truth,
             decision: decision.clone(),
             solver_status: report.status,
+            tracked,
         };
         e.decision = decision;
         Ok(StepOutput {
@@ -656,6 +685,13 @@ impl NavEnv {
     pub fn act_expert(&self, expert: &mut Expert) -> Result<[f32; 4], NavError> {
         let e = self.episode.as_ref().ok_or(NavError::NoEpisode)?;
         Ok(expert.act(&privileged(&e.sim, &e.world.graph, e.decision.target.node)))
+    }
+
+    /// The graph of the running episode's anatomy (or the base anatomy's before a reset).
+    pub fn graph(&self) -> &Arc<TreeGraph> {
+        self.episode
+            .as_ref()
+            .map_or(&self.base.graph, |e| &e.world.graph)
     }
 
     /// The current TSM decision.
@@ -767,6 +803,35 @@ fn make_start_state(
     Ok(s)
 }
 
+/// The node nearest the 3-D tip among those within 30 mm along the tree of the previous truth
+/// node (a device moves along the vessels; near a bifurcation the Euclidean-nearest node can be
+/// in the other branch); the whole tree if the best local one is farther than its lumen radius
+/// plus 5 mm.
+fn follow_truth(
+    g: &TreeGraph,
+    previous: NodeId,
+    tip: &Point3<f64>,
+    scratch: &mut (Vec<(NodeId, f64)>, Vec<(NodeId, NodeId, f64)>),
+) -> NodeId {
+    g.within(previous, 30.0, &mut scratch.0, &mut scratch.1);
+    let best = scratch
+        .0
+        .iter()
+        .map(|&(n, _)| n)
+        .min_by(|&a, &b| {
+            (g.node(a).point_mm - tip)
+                .norm_squared()
+                .total_cmp(&(g.node(b).point_mm - tip).norm_squared())
+                .then(a.cmp(&b))
+        })
+        .unwrap_or(previous);
+    if (g.node(best).point_mm - tip).norm() > g.node(best).radius_mm + 5.0 {
+        g.nearest_node(tip)
+    } else {
+        best
+    }
+}
+
 fn node_of(graph: &TreeGraph, p: &RegionPoint) -> Result<NodeId, NavError> {
     graph
         .node_at(&p.branch, p.arc_mm)
@@ -812,4 +877,87 @@ fn v3v(p: &Vector3<f64>) -> V3 {
 
 fn p3(p: V3) -> Point3<f64> {
     Point3::new(p.x, p.y, p.z)
+}
+
+/// N environments stepped together. Each is deterministic on its own seed; stepping them on
+/// several threads (environments only, never inside one) gives the same results as stepping
+/// them one after the other.
+#[derive(Debug)]
+pub struct VecEnv {
+    envs: Vec<NavEnv>,
+}
+
+impl VecEnv {
+    /// Wraps the environments.
+    pub fn new(envs: Vec<NavEnv>) -> Self {
+        Self { envs }
+    }
+
+    /// The environments.
+    pub fn envs(&self) -> &[NavEnv] {
+        &self.envs
+    }
+
+    /// Resets environment `i` with `episodes[i]` (task, seed).
+    pub fn reset(
+        &mut self,
+        episodes: &[(Task, u64)],
+    ) -> Result<Vec<[f32; OBSERVATION_LEN]>, NavError> {
+        if episodes.len() != self.envs.len() {
+            return Err(NavError::Unpaired {
+                what: "environments and episodes".into(),
+                left: self.envs.len().to_string(),
+                right: episodes.len().to_string(),
+            });
+        }
+        self.envs
+            .iter_mut()
+            .zip(episodes)
+            .map(|(e, &(t, s))| e.reset(t, s))
+            .collect()
+    }
+
+    /// Steps environment `i` with `actions[i]`, on up to `threads` threads.
+    pub fn step(
+        &mut self,
+        actions: &[[f32; 4]],
+        threads: usize,
+    ) -> Result<Vec<StepOutput>, NavError> {
+        if actions.len() != self.envs.len() {
+            return Err(NavError::Unpaired {
+                what: "environments and actions".into(),
+                left: self.envs.len().to_string(),
+                right: actions.len().to_string(),
+            });
+        }
+        let threads = threads.clamp(1, self.envs.len().max(1));
+        if threads == 1 {
+            return self
+                .envs
+                .iter_mut()
+                .zip(actions)
+                .map(|(e, a)| e.step(a))
+                .collect();
+        }
+        let chunk = self.envs.len().div_ceil(threads);
+        let results: Vec<Result<Vec<StepOutput>, NavError>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = self
+                .envs
+                .chunks_mut(chunk)
+                .zip(actions.chunks(chunk))
+                .map(|(envs, acts)| {
+                    scope.spawn(move || envs.iter_mut().zip(acts).map(|(e, a)| e.step(a)).collect())
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("an environment thread panicked"))
+                .collect()
+        });
+        let mut out = Vec::with_capacity(actions.len());
+        for r in results {
+            out.extend(r?);
+        }
+        Ok(out)
+    }
 }

@@ -45,6 +45,10 @@ pub struct ExpertConfig {
     pub stuck_progress_mm: f64,
     /// How far to pull the wire back when stuck, mm.
     pub retract_mm: f64,
+    /// A bifurcation on the route closer than this ahead requires the tip to be aligned, mm.
+    pub junction_zone_mm: f64,
+    /// Steps of turning in place before advancing anyway.
+    pub max_turning_steps: u32,
 }
 
 impl Default for ExpertConfig {
@@ -60,6 +64,8 @@ impl Default for ExpertConfig {
             stuck_steps: 12,
             stuck_progress_mm: 2.0,
             retract_mm: 15.0,
+            junction_zone_mm: 20.0,
+            max_turning_steps: 16,
         }
     }
 }
@@ -96,6 +102,7 @@ pub struct Expert {
     phase: Phase,
     history: Vec<f64>,
     retracts: u32,
+    turning: u32,
 }
 
 impl Expert {
@@ -106,6 +113,7 @@ impl Expert {
             phase: Phase::Approach,
             history: Vec::new(),
             retracts: 0,
+            turning: 0,
         }
     }
 
@@ -114,6 +122,7 @@ impl Expert {
         self.phase = Phase::Approach;
         self.history.clear();
         self.retracts = 0;
+        self.turning = 0;
     }
 
     /// How often it has retracted since the last reset.
@@ -127,40 +136,27 @@ impl Expert {
         let c = self.config;
         let g = view.graph;
         let on_route = g.is_ancestor(view.wire_node, view.target);
-        // Progress along the route: depth of the point where the tip's branch joins the route.
-        let progress = if on_route {
-            g.depth_mm(view.wire_node)
-        } else {
-            let mut n = view.wire_node;
-            while !g.is_ancestor(n, view.target) {
-                match g.proximal(n) {
-                    Some(p) => n = p,
-                    None => break,
-                }
-            }
-            g.depth_mm(n)
-        };
-        self.history.push(progress);
-        let window = c.stuck_steps as usize;
-        if self.history.len() > window + 1 {
-            self.history.remove(0);
-        }
+        let progress = g.depth_mm(view.wire_node);
         let (wire, rotation) = match self.phase {
             Phase::Retract { until_wire_mm } => {
                 if view.wire_inserted_mm <= until_wire_mm {
                     self.phase = Phase::Approach;
                     self.history.clear();
+                    self.turning = 0;
                 }
                 (-0.5, 1.0)
             }
             Phase::Approach => {
-                let stuck =
-                    self.history.len() > window && progress - self.history[0] < c.stuck_progress_mm;
+                let window = c.stuck_steps as usize;
+                let stuck = self.history.len() > window
+                    && progress - self.history[self.history.len() - 1 - window]
+                        < c.stuck_progress_mm;
                 if !on_route || stuck {
                     self.retracts += 1;
                     self.phase = Phase::Retract {
                         until_wire_mm: (view.wire_inserted_mm - c.retract_mm).max(0.0),
                     };
+                    self.history.clear();
                     (-0.5, 1.0)
                 } else {
                     let ahead = self.point_ahead(view, c.lookahead_mm);
@@ -169,9 +165,19 @@ impl Expert {
                         || view.wire_direction.dot(&d.normalize())
                             >= c.align_deg.to_radians().cos();
                     let wide = g.node(view.wire_node).radius_mm >= c.wide_radius_mm;
-                    if aligned {
-                        (c.advance, if wide { c.spin } else { 0.0 })
+                    let junction = self.junction_ahead(view, c.junction_zone_mm);
+                    if !junction || aligned || self.turning >= c.max_turning_steps {
+                        // Advance (counts for the stuck test).
+                        self.turning = 0;
+                        self.history.push(progress);
+                        if self.history.len() > 4 * window {
+                            self.history.remove(0);
+                        }
+                        let spin = if wide && !junction { c.spin } else { 0.0 };
+                        (c.advance, spin)
                     } else {
+                        // Turn in place until the tip points into the next branch.
+                        self.turning += 1;
                         (c.probe_advance, 1.0)
                     }
                 }
@@ -187,6 +193,30 @@ impl Expert {
             0.0
         };
         [wire, rotation, catheter, 0.0]
+    }
+
+    /// Whether, within `distance_mm` ahead of the tip, the route turns off its branch into a
+    /// child branch (a choice the tip must be pointed for; joining a parent is not a choice).
+    fn junction_ahead(&self, view: &PrivilegedView<'_>, distance_mm: f64) -> bool {
+        let g = view.graph;
+        let (lo, hi) = (
+            g.depth_mm(view.wire_node),
+            g.depth_mm(view.wire_node) + distance_mm,
+        );
+        let mut n = view.target;
+        while let Some(p) = g.proximal(n) {
+            let d = g.depth_mm(n);
+            if d < lo {
+                return false;
+            }
+            let (pn, nn) = (g.node(p), g.node(n));
+            let into_child = pn.branch != nn.branch && nn.arc_mm <= 1e-9;
+            if into_child && d <= hi && g.depth_mm(p) >= lo - 1.0 {
+                return true;
+            }
+            n = p;
+        }
+        false
     }
 
     /// The route point `distance_mm` beyond the tip's node towards the target.

@@ -7,6 +7,9 @@
 //!   the robot loop).
 //! * [`reward`]: reward, target test and episode end conditions.
 //! * [`stats`] and [`metrics`]: SR with Wilson interval, PT, PR, wall force, paired t-tests.
+//! * [`env`]: episodes on rod-sim (`NavEnv::reset` / `step`), the tracking model, domain
+//!   randomisation, the vectorised [`VecEnv`].
+//! * [`expert`]: the privileged scripted controller; [`eval`]: running evaluation episodes.
 //!
 //! Pure: no I/O, no clock, no global RNG; every random choice comes from a seed.
 #![warn(missing_docs)]
@@ -22,7 +25,7 @@ pub mod reward;
 pub mod stats;
 
 pub use catalogue::{Catalogue, EpisodeSpec, RegionPoint, Split, SubTask, Task};
-pub use env::{EnvOptions, Mode, NavEnv, Randomisation, StepInfo, StepOutput};
+pub use env::{EnvOptions, Mode, NavEnv, Randomisation, StepInfo, StepOutput, VecEnv};
 pub use error::NavError;
 pub use expert::{Expert, ExpertConfig, PrivilegedView};
 pub use metrics::{EpisodeRecord, TaskComparison, TaskSummary};

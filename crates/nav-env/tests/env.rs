@@ -1,0 +1,230 @@
+//! Episodes on the simulator (patient-01 from the generator): determinism, the observation
+//! contract (tracked points only; identical when fed from a tracker `TrackedTip`), reward by the
+//! formula, localisation agreement with the 3-D truth on expert-driven steps, start-state cache,
+//! randomisation, the vectorised environment, misuse errors.
+
+use nav_env::{
+    EnvOptions, Expert, NavEnv, NavError, Randomisation, StepOutput, SubTask, Task, VecEnv,
+};
+use tracker_ipc::values::{DevicePoints, Source, TrackedTip};
+use vessel_tree::VesselTree;
+use vessel_tree::generator::{find_preset, generate_preset};
+
+fn patient() -> VesselTree {
+    generate_preset(&find_preset("patient-01").unwrap()).unwrap()
+}
+
+fn options(max_steps: u32) -> EnvOptions {
+    let mut o = EnvOptions::evaluation();
+    o.limits.max_steps = max_steps;
+    o
+}
+
+/// Runs the expert for up to `steps` steps; returns the outputs.
+fn drive(env: &mut NavEnv, task: Task, seed: u64, steps: usize) -> (Vec<f32>, Vec<StepOutput>) {
+    let mut expert = Expert::new(env.options().expert);
+    let first = env.reset(task, seed).unwrap();
+    let mut outs = Vec::new();
+    for _ in 0..steps {
+        let a = env.act_expert(&mut expert).unwrap();
+        let o = env.step(&a).unwrap();
+        let end = o.terminated || o.truncated;
+        outs.push(o);
+        if end {
+            break;
+        }
+    }
+    (first.to_vec(), outs)
+}
+
+#[test]
+fn same_seed_same_bits() {
+    let tree = patient();
+    let mut a = NavEnv::new(tree.clone(), options(1500)).unwrap();
+    let mut b = NavEnv::new(tree, options(1500)).unwrap();
+    let (fa, oa) = drive(&mut a, Task::A123R, 3, 120);
+    let (fb, ob) = drive(&mut b, Task::A123R, 3, 120);
+    assert_eq!(fa, fb);
+    assert_eq!(oa.len(), ob.len());
+    for (x, y) in oa.iter().zip(&ob) {
+        assert_eq!(x.observation, y.observation);
+        assert_eq!(x.reward.to_bits(), y.reward.to_bits());
+        assert_eq!(x.info, y.info);
+    }
+    // A different seed draws a different target: different observations.
+    let (_, oc) = drive(&mut b, Task::A123R, 4, 5);
+    assert_ne!(oa[4].observation[12..14], oc[4].observation[12..14]);
+}
+
+#[test]
+fn observation_reward_and_info_follow_their_definitions() {
+    let o = options(1500);
+    let mut env = NavEnv::new(patient(), o.clone()).unwrap();
+    let mut expert = Expert::new(o.expert);
+    env.reset(Task::A12R, 0).unwrap();
+    let bounds = env.image_bounds();
+    let mut steps: Vec<([f32; 4], StepOutput)> = Vec::new();
+    for _ in 0..60 {
+        let a = env.act_expert(&mut expert).unwrap();
+        steps.push((a, env.step(&a).unwrap()));
+    }
+    for k in 1..steps.len() {
+        let (action, out) = &steps[k];
+        let previous = &steps[k - 1].1;
+        // What the robot loop would receive: a TrackedTip with f32 image coordinates.
+        let pts: Vec<[f32; 2]> = out
+            .info
+            .tracked
+            .iter()
+            .map(|p| [p[0] as f32, p[1] as f32])
+            .collect();
+        let tip = TrackedTip {
+            sequence: k as u64,
+            capture_time_ns: 0,
+            source: Source::Simulation,
+            image_size_mm: [400.0, 400.0],
+            guidewire: DevicePoints::new(&pts, 1.0).unwrap(),
+            catheter: DevicePoints::new(&[], 0.0).unwrap(),
+        };
+        let p = tip.guidewire.points_mm();
+        let tracked = [0, 1, 2].map(|i| [f64::from(p[i][0]), f64::from(p[i][1])]);
+        assert_eq!(tracked, out.info.tracked, "the f32 round trip is exact");
+        let t = out.info.decision.target.point_mm;
+        let target = o.carm.project(rod_sim::V3::new(t.x, t.y, t.z));
+        let mut rebuilt = [0.0f32; 18];
+        nav_env::observation::build(
+            &bounds,
+            &tracked,
+            &previous.info.tracked,
+            target,
+            &action.map(|x| x.clamp(-1.0, 1.0)),
+            &mut rebuilt,
+        );
+        assert_eq!(
+            rebuilt, out.observation,
+            "step {k}: the observation is a function of tracked points only"
+        );
+        // Reward by the study's formula from the reported path lengths.
+        let expect = -0.00015
+            - 0.001 * (out.info.remaining_path_mm - previous.info.remaining_path_mm)
+            + if out.info.success { 1.0 } else { 0.0 };
+        assert!((out.reward - expect).abs() < 1e-12, "step {k}");
+        assert!(out.observation.iter().all(|x| (-1.0..=1.0).contains(x)));
+        assert!(out.info.max_wall_force_n >= out.info.wall_force_n);
+        assert_eq!(
+            out.info.tip_region,
+            SubTask::A1,
+            "the first 60 steps stay below the A1 target"
+        );
+        assert_eq!(out.info.active, SubTask::A1);
+    }
+}
+
+#[test]
+fn localisation_agrees_with_the_truth_on_expert_steps() {
+    let tree = patient();
+    for (noise, needed) in [(0.0, 0.99), (0.5, 0.95)] {
+        let mut o = options(400);
+        o.randomisation.tracking_noise_mm = noise;
+        let mut env = NavEnv::new(tree.clone(), o).unwrap();
+        let (mut steps, mut agree) = (0usize, 0usize);
+        for seed in 0..2 {
+            let (_, outs) = drive(&mut env, Task::Sub(SubTask::A1), seed, 400);
+            steps += outs.len();
+            agree += outs.iter().filter(|o| o.info.localisation_agrees).count();
+        }
+        let rate = agree as f64 / steps as f64;
+        assert!(
+            rate >= needed,
+            "noise {noise} mm: agreement {rate:.4} over {steps} steps"
+        );
+    }
+}
+
+#[test]
+fn start_states_are_cached_and_reproducible() {
+    let mut o = options(20);
+    o.start_state_steps = 150;
+    let mut env = NavEnv::new(patient(), o).unwrap();
+    let a = env.reset(Task::Sub(SubTask::A3R), 5).unwrap();
+    assert_eq!(env.cached_start_states(), 1);
+    let sa = env.simulator().unwrap().state().bit_hash();
+    let b = env.reset(Task::Sub(SubTask::A3R), 5).unwrap();
+    assert_eq!(env.cached_start_states(), 1);
+    assert_eq!(a, b);
+    assert_eq!(sa, env.simulator().unwrap().state().bit_hash());
+    // The devices are inserted (the start is in the right common carotid, far from the sheath).
+    assert!(env.simulator().unwrap().state().insertion_mm[0] > 300.0);
+}
+
+#[test]
+fn randomised_episodes_are_deterministic_per_seed() {
+    let mut o = options(30);
+    o.randomisation = Randomisation {
+        augment_anatomy: true,
+        friction_range: Some([0.05, 0.2]),
+        stiffness_scale_range: Some([0.8, 1.2]),
+        tracking_noise_mm: 0.5,
+        tracking_latency_frames: 2,
+        dropped_frame_probability: 0.1,
+    };
+    let tree = patient();
+    let mut a = NavEnv::new(tree.clone(), o.clone()).unwrap();
+    let mut b = NavEnv::new(tree, o).unwrap();
+    let (fa, oa) = drive(&mut a, Task::A12L, 9, 30);
+    let (fb, ob) = drive(&mut b, Task::A12L, 9, 30);
+    assert_eq!(fa, fb);
+    assert_eq!(oa, ob);
+    // Latency: with 2 frames of delay the first tracked frames repeat the start.
+    assert_eq!(oa[0].info.tracked, oa[1].info.tracked);
+}
+
+#[test]
+fn vectorised_threads_equal_sequential() {
+    let tree = patient();
+    let make = || {
+        VecEnv::new(
+            (0..2)
+                .map(|_| NavEnv::new(tree.clone(), options(50)).unwrap())
+                .collect(),
+        )
+    };
+    let (mut seq, mut par) = (make(), make());
+    let episodes = [(Task::A12R, 1), (Task::A123L, 2)];
+    assert_eq!(seq.reset(&episodes).unwrap(), par.reset(&episodes).unwrap());
+    for k in 0..15 {
+        let actions = [[0.5, 0.3, 0.2, 0.0], [0.6, -0.4, 0.1, 0.0]];
+        let a = seq.step(&actions, 1).unwrap();
+        let b = par.step(&actions, 2).unwrap();
+        assert_eq!(a, b, "step {k}");
+    }
+    assert!(matches!(
+        seq.step(&[[0.0; 4]], 1),
+        Err(NavError::Unpaired { .. })
+    ));
+}
+
+#[test]
+fn misuse_is_a_typed_error() {
+    let mut env = NavEnv::new(patient(), options(3)).unwrap();
+    assert_eq!(env.step(&[0.0; 4]).unwrap_err(), NavError::NoEpisode);
+    env.reset(Task::A12R, 0).unwrap();
+    for _ in 0..3 {
+        env.step(&[1.0, 0.0, 0.0, 0.0]).unwrap();
+    }
+    // Truncated after 3 steps: stepping on is an error, not a silent continuation.
+    assert_eq!(env.step(&[0.0; 4]).unwrap_err(), NavError::NoEpisode);
+    let r = env.record().unwrap();
+    assert_eq!(r.steps, 3);
+    // A NaN action ends the episode as an agent failure.
+    env.reset(Task::A12R, 0).unwrap();
+    let out = env.step(&[f32::NAN, 0.0, 0.0, 0.0]).unwrap();
+    assert!(out.terminated);
+    assert_eq!(out.info.failure, Some(nav_env::Failure::Agent));
+    let mut o = options(3);
+    o.randomisation.dropped_frame_probability = 1.5;
+    assert!(matches!(
+        NavEnv::new(patient(), o).unwrap_err(),
+        NavError::BadConfig { .. }
+    ));
+}
