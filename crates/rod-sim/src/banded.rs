@@ -24,7 +24,11 @@ pub struct NotPositiveDefinite {
 impl BandedMatrix {
     /// A zero `n x n` matrix with half bandwidth `w`.
     pub fn zeros(n: usize, w: usize) -> BandedMatrix {
-        BandedMatrix { n, w, data: vec![0.0; n * (w + 1)] }
+        BandedMatrix {
+            n,
+            w,
+            data: vec![0.0; n * (w + 1)],
+        }
     }
 
     /// Resizes to `n x n` with half bandwidth `w` and zeroes every entry (reuses the allocation).
@@ -61,7 +65,11 @@ impl BandedMatrix {
     /// Entry (i, j) of the symmetric matrix (0 outside the band).
     pub fn get(&self, i: usize, j: usize) -> f64 {
         let (r, c) = if i >= j { (i, j) } else { (j, i) };
-        if r - c > self.w { 0.0 } else { self.data[self.idx(r, c)] }
+        if r - c > self.w {
+            0.0
+        } else {
+            self.data[self.idx(r, c)]
+        }
     }
 
     /// Adds `v` to every diagonal entry.
@@ -110,7 +118,7 @@ impl BandedMatrix {
                     sum -= self.data[self.idx(i, k)] * self.data[self.idx(j, k)];
                 }
                 if i == j {
-                    if !(sum > 0.0) || !sum.is_finite() {
+                    if sum.is_nan() || sum <= 0.0 || !sum.is_finite() {
                         return Err(NotPositiveDefinite { row: i });
                     }
                     let k = self.idx(i, i);

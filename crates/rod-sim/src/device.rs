@@ -126,11 +126,14 @@ impl DeviceParams {
         let u = from_tip_mm.max(0.0);
         if u <= st.tip_section_length_mm {
             st.tip_bending_stiffness_n_mm2
-        } else if u >= st.tip_section_length_mm + st.transition_length_mm || st.transition_length_mm <= 0.0 {
+        } else if u >= st.tip_section_length_mm + st.transition_length_mm
+            || st.transition_length_mm <= 0.0
+        {
             st.shaft_bending_stiffness_n_mm2
         } else {
             let t = (u - st.tip_section_length_mm) / st.transition_length_mm;
-            st.tip_bending_stiffness_n_mm2 + (st.shaft_bending_stiffness_n_mm2 - st.tip_bending_stiffness_n_mm2) * t
+            st.tip_bending_stiffness_n_mm2
+                + (st.shaft_bending_stiffness_n_mm2 - st.tip_bending_stiffness_n_mm2) * t
         }
     }
 
@@ -161,43 +164,97 @@ impl DeviceParams {
 
     fn validate(&self) -> Result<(), (String, String)> {
         let pos = |name: &str, v: f64| -> Result<(), (String, String)> {
-            if v.is_finite() && v > 0.0 { Ok(()) } else { Err((name.to_string(), format!("`{name}` must be a positive number, got {v}"))) }
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err((
+                    name.to_string(),
+                    format!("`{name}` must be a positive number, got {v}"),
+                ))
+            }
         };
         let nonneg = |name: &str, v: f64| -> Result<(), (String, String)> {
-            if v.is_finite() && v >= 0.0 { Ok(()) } else { Err((name.to_string(), format!("`{name}` must be >= 0, got {v}"))) }
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err((name.to_string(), format!("`{name}` must be >= 0, got {v}")))
+            }
         };
         pos("length_mm", self.length_mm)?;
         pos("outer_diameter_mm", self.outer_diameter_mm)?;
         nonneg("inner_diameter_mm", self.inner_diameter_mm)?;
         if self.inner_diameter_mm >= self.outer_diameter_mm {
-            return Err(("inner_diameter_mm".into(), format!("`inner_diameter_mm` ({}) must be smaller than `outer_diameter_mm` ({})", self.inner_diameter_mm, self.outer_diameter_mm)));
+            return Err((
+                "inner_diameter_mm".into(),
+                format!(
+                    "`inner_diameter_mm` ({}) must be smaller than `outer_diameter_mm` ({})",
+                    self.inner_diameter_mm, self.outer_diameter_mm
+                ),
+            ));
         }
         let st = &self.stiffness;
-        pos("shaft_bending_stiffness_n_mm2", st.shaft_bending_stiffness_n_mm2)?;
-        pos("tip_bending_stiffness_n_mm2", st.tip_bending_stiffness_n_mm2)?;
+        pos(
+            "shaft_bending_stiffness_n_mm2",
+            st.shaft_bending_stiffness_n_mm2,
+        )?;
+        pos(
+            "tip_bending_stiffness_n_mm2",
+            st.tip_bending_stiffness_n_mm2,
+        )?;
         nonneg("tip_section_length_mm", st.tip_section_length_mm)?;
         nonneg("transition_length_mm", st.transition_length_mm)?;
         let ts = &self.tip_shape;
         if !(ts.bend_angle_deg.is_finite() && ts.bend_angle_deg.abs() <= 270.0) {
-            return Err(("bend_angle_deg".into(), format!("`bend_angle_deg` must be within [-270, 270], got {}", ts.bend_angle_deg)));
+            return Err((
+                "bend_angle_deg".into(),
+                format!(
+                    "`bend_angle_deg` must be within [-270, 270], got {}",
+                    ts.bend_angle_deg
+                ),
+            ));
         }
         nonneg("bend_length_mm", ts.bend_length_mm)?;
         nonneg("distal_straight_mm", ts.distal_straight_mm)?;
         let d = &self.discretisation;
         pos("tip_spacing_mm", d.tip_spacing_mm)?;
         if d.tip_spacing_mm > 2.0 {
-            return Err(("tip_spacing_mm".into(), format!("`tip_spacing_mm` must be <= 2 mm (the bent tip must be resolved finely), got {}", d.tip_spacing_mm)));
+            return Err((
+                "tip_spacing_mm".into(),
+                format!(
+                    "`tip_spacing_mm` must be <= 2 mm (the bent tip must be resolved finely), got {}",
+                    d.tip_spacing_mm
+                ),
+            ));
         }
         if d.tip_spacing_mm < 0.2 {
-            return Err(("tip_spacing_mm".into(), format!("`tip_spacing_mm` must be >= 0.2 mm, got {}", d.tip_spacing_mm)));
+            return Err((
+                "tip_spacing_mm".into(),
+                format!(
+                    "`tip_spacing_mm` must be >= 0.2 mm, got {}",
+                    d.tip_spacing_mm
+                ),
+            ));
         }
         pos("refined_length_mm", d.refined_length_mm)?;
         if d.refined_length_mm < ts.distal_straight_mm + ts.bend_length_mm {
-            return Err(("refined_length_mm".into(), format!("`refined_length_mm` ({}) must cover the bent tip (distal_straight_mm + bend_length_mm = {})", d.refined_length_mm, ts.distal_straight_mm + ts.bend_length_mm)));
+            return Err((
+                "refined_length_mm".into(),
+                format!(
+                    "`refined_length_mm` ({}) must cover the bent tip (distal_straight_mm + bend_length_mm = {})",
+                    d.refined_length_mm,
+                    ts.distal_straight_mm + ts.bend_length_mm
+                ),
+            ));
         }
         pos("shaft_spacing_mm", d.shaft_spacing_mm)?;
         if d.shaft_spacing_mm < d.tip_spacing_mm {
-            return Err(("shaft_spacing_mm".into(), format!("`shaft_spacing_mm` ({}) must be >= `tip_spacing_mm` ({})", d.shaft_spacing_mm, d.tip_spacing_mm)));
+            return Err((
+                "shaft_spacing_mm".into(),
+                format!(
+                    "`shaft_spacing_mm` ({}) must be >= `tip_spacing_mm` ({})",
+                    d.shaft_spacing_mm, d.tip_spacing_mm
+                ),
+            ));
         }
         Ok(())
     }
@@ -205,7 +262,10 @@ impl DeviceParams {
 
 /// 1-based line of byte offset `pos` in `text`.
 fn line_of_offset(text: &str, pos: usize) -> usize {
-    1 + text.as_bytes()[..pos.min(text.len())].iter().filter(|&&b| b == b'\n').count()
+    1 + text.as_bytes()[..pos.min(text.len())]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
 }
 
 /// Line of `key = ...` inside the table whose header starts with `[table` (first match), or the
@@ -223,12 +283,11 @@ fn line_of_key(text: &str, table: &str, key: &str) -> usize {
             }
             continue;
         }
-        if in_table {
-            if let Some(rest) = line.strip_prefix(key)
-                && rest.trim_start().starts_with('=')
-            {
-                return i + 1;
-            }
+        if in_table
+            && let Some(rest) = line.strip_prefix(key)
+            && rest.trim_start().starts_with('=')
+        {
+            return i + 1;
         }
     }
     header_line

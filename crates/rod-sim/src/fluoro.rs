@@ -22,7 +22,10 @@ pub struct CArm {
 impl Default for CArm {
     /// stEVE's default view, `image_rot_zx = [20, 5]`.
     fn default() -> Self {
-        CArm { lao_deg: 20.0, cranial_deg: 5.0 }
+        CArm {
+            lao_deg: 20.0,
+            cranial_deg: 5.0,
+        }
     }
 }
 
@@ -32,7 +35,11 @@ impl CArm {
         let (sz, cz) = (-self.lao_deg.to_radians()).sin_cos();
         let (sx, cx) = (-self.cranial_deg.to_radians()).sin_cos();
         // Rz * Rx
-        [V3::new(cz, -sz * cx, sz * sx), V3::new(sz, cz * cx, -cz * sx), V3::new(0.0, sx, cx)]
+        [
+            V3::new(cz, -sz * cx, sz * sx),
+            V3::new(sz, cz * cx, -cz * sx),
+            V3::new(0.0, sx, cx),
+        ]
     }
 
     /// Image-plane coordinates (u, v) of a 3-D point, mm.

@@ -13,12 +13,15 @@
 //! The crate is pure: no I/O, no clock, no threads, no global RNG, no `mul_add`; the same inputs
 //! give the same bits (pinned by a golden-hash test).
 #![warn(missing_docs)]
+// Index loops mirror the block/stencil formulas of the solver; iterator chains would obscure them.
+#![allow(clippy::needless_range_loop)]
 
 pub mod banded;
 pub mod device;
 pub mod fluoro;
 pub mod lumen;
 pub mod rod;
+pub mod scenarios;
 pub mod sim;
 pub mod v3;
 

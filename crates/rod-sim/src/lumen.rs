@@ -91,10 +91,19 @@ pub struct FreeSpace {
 
 impl Lumen for FreeSpace {
     fn query(&self, p: V3, hint: LumenHint) -> LumenHit {
-        LumenHit { center: p, tangent: V3::ZERO, radius_mm: f64::INFINITY, hint }
+        LumenHit {
+            center: p,
+            tangent: V3::ZERO,
+            radius_mm: f64::INFINITY,
+            hint,
+        }
     }
     fn entry(&self) -> Entry {
-        Entry { point: self.entry_point, direction: self.entry_direction, hint: LumenHint::default() }
+        Entry {
+            point: self.entry_point,
+            direction: self.entry_direction,
+            hint: LumenHint::default(),
+        }
     }
 }
 
@@ -149,9 +158,16 @@ impl Lumen for CurvedTube {
         let z = p.z.clamp(0.0, self.lead_in_mm);
         let mut best = LumenHit {
             center: V3::new(0.0, 0.0, z),
-            tangent: if p.z < 0.0 { V3::ZERO } else { V3::new(0.0, 0.0, 1.0) },
+            tangent: if p.z < 0.0 {
+                V3::ZERO
+            } else {
+                V3::new(0.0, 0.0, 1.0)
+            },
             radius_mm: self.radius_mm,
-            hint: LumenHint { branch: 0, segment: 0 },
+            hint: LumenHint {
+                branch: 0,
+                segment: 0,
+            },
         };
         let mut best_d = (p - best.center).norm();
         // Bend.
@@ -166,7 +182,10 @@ impl Lumen for CurvedTube {
                 center: cp,
                 tangent: V3::new(phi.sin(), 0.0, phi.cos()),
                 radius_mm: self.radius_mm,
-                hint: LumenHint { branch: 0, segment: 1 },
+                hint: LumenHint {
+                    branch: 0,
+                    segment: 1,
+                },
             };
         }
         // Lead-out.
@@ -182,7 +201,10 @@ impl Lumen for CurvedTube {
                 center: cp,
                 tangent: if u > self.lead_out_mm { V3::ZERO } else { t },
                 radius_mm: self.radius_mm,
-                hint: LumenHint { branch: 0, segment: 2 },
+                hint: LumenHint {
+                    branch: 0,
+                    segment: 2,
+                },
             };
         }
         best
@@ -192,10 +214,17 @@ impl Lumen for CurvedTube {
         Entry {
             point: V3::ZERO,
             direction: V3::new(0.0, 0.0, 1.0),
-            hint: LumenHint { branch: 0, segment: 0 },
+            hint: LumenHint {
+                branch: 0,
+                segment: 0,
+            },
         }
     }
 }
+
+/// A branch as given to [`TubeNetwork::new`]: name, parent name, centerline points (mm) and
+/// radii (mm).
+pub type BranchSpec = (String, Option<String>, Vec<V3>, Vec<f64>);
 
 /// One branch of a [`TubeNetwork`].
 #[derive(Debug, Clone, PartialEq)]
@@ -231,7 +260,9 @@ const WINDOW: i64 = 4;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum NetworkError {
     /// A branch has fewer than two points or mismatched radii.
-    #[error("branch `{name}`: needs >= 2 points and one radius per point (got {points} points, {radii} radii)")]
+    #[error(
+        "branch `{name}`: needs >= 2 points and one radius per point (got {points} points, {radii} radii)"
+    )]
     BadBranch {
         /// Branch name.
         name: String,
@@ -258,7 +289,7 @@ impl TubeNetwork {
     /// first, and the entry point and direction. The take-off segment of each child is the
     /// parent segment nearest to the child's first point.
     pub fn new(
-        branches: Vec<(String, Option<String>, Vec<V3>, Vec<f64>)>,
+        branches: Vec<BranchSpec>,
         entry_point: V3,
         entry_direction: V3,
     ) -> Result<TubeNetwork, NetworkError> {
@@ -268,7 +299,11 @@ impl TubeNetwork {
         let mut out: Vec<TubeBranch> = Vec::with_capacity(branches.len());
         for (name, parent, points, radii) in branches {
             if points.len() < 2 || points.len() != radii.len() {
-                return Err(NetworkError::BadBranch { name, points: points.len(), radii: radii.len() });
+                return Err(NetworkError::BadBranch {
+                    name,
+                    points: points.len(),
+                    radii: radii.len(),
+                });
             }
             let parent_ref = match parent {
                 None => None,
@@ -280,7 +315,12 @@ impl TubeNetwork {
                     Some((pi as u32, seg as u32))
                 }
             };
-            out.push(TubeBranch { name, points, radii, parent: parent_ref });
+            out.push(TubeBranch {
+                name,
+                points,
+                radii,
+                parent: parent_ref,
+            });
         }
         let mut children = vec![Vec::new(); out.len()];
         for (i, b) in out.iter().enumerate() {
@@ -292,7 +332,11 @@ impl TubeNetwork {
         let mut net = TubeNetwork {
             branches: out,
             children,
-            entry: Entry { point: entry_point, direction: entry_direction.normalized_or(V3::new(0.0, 0.0, 1.0)), hint: LumenHint::default() },
+            entry: Entry {
+                point: entry_point,
+                direction: entry_direction.normalized_or(V3::new(0.0, 0.0, 1.0)),
+                hint: LumenHint::default(),
+            },
             is_leaf,
         };
         net.entry.hint = net.global(entry_point).hint;
@@ -338,7 +382,11 @@ impl TubeNetwork {
         let mut start_seg = self.entry.hint.segment as usize + 1;
         for (k, &b) in chain.iter().enumerate() {
             let br = &self.branches[b];
-            let end = if k + 1 < chain.len() { self.branches[chain[k + 1]].parent?.1 as usize } else { br.points.len() - 1 };
+            let end = if k + 1 < chain.len() {
+                self.branches[chain[k + 1]].parent?.1 as usize
+            } else {
+                br.points.len() - 1
+            };
             for i in start_seg..=end.min(br.points.len() - 1) {
                 out.push(br.points[i]);
             }
@@ -362,7 +410,11 @@ impl TubeNetwork {
         let a = br.points[s];
         let e = br.points[s + 1] - a;
         let len2 = e.norm2();
-        let raw = if len2 > 0.0 { (p - a).dot(e) / len2 } else { 0.0 };
+        let raw = if len2 > 0.0 {
+            (p - a).dot(e) / len2
+        } else {
+            0.0
+        };
         let t = raw.clamp(0.0, 1.0);
         let c = a + e * t;
         let r = br.radii[s] + (br.radii[s + 1] - br.radii[s]) * t;
@@ -373,7 +425,10 @@ impl TubeNetwork {
             center: c,
             tangent: if closed { V3::ZERO } else { tangent },
             radius_mm: r,
-            hint: LumenHint { branch: b as u32, segment: s as u32 },
+            hint: LumenHint {
+                branch: b as u32,
+                segment: s as u32,
+            },
         };
         let clearance = r - (p - c).norm();
         (hit, clearance)
@@ -430,7 +485,11 @@ fn nearest_segment(b: &TubeBranch, p: V3) -> (usize, f64) {
         let a = b.points[s];
         let e = b.points[s + 1] - a;
         let len2 = e.norm2();
-        let t = if len2 > 0.0 { ((p - a).dot(e) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if len2 > 0.0 {
+            ((p - a).dot(e) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let d = (p - (a + e * t)).norm();
         if d < best.1 {
             best = (s, d);

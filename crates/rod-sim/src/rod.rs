@@ -5,13 +5,16 @@
 //! ```text
 //! E(x) = sum_j K_j/2 |D_j(x) - b_j|^2                  bending (D_j = e_j/l_j - e_{j-1}/l_{j-1})
 //!      + sum_e k_e/2 (|e_e| - l_e)^2                   stretch (stiff penalty: near-inextensible)
-//!      + sum_i m_i/2 |x_i - xhat_i|^2                  inertia-like regulariser (m/h^2 folded in)
+//!      + sum_i m_i/2 |x_i - xbar_i|^2                  proximal regulariser (m/h^2 folded in)
 //!      + sum_i k_c/2 max(0, |P_i (x_i - c_i)| - rho_i)^2   lumen wall (one cylinder or ball per node)
 //!      + sum_i mu N_i f_eps(|T_i (x_i - xhat_i)|)      lagged Coulomb friction (Huber-smoothed)
 //!      - sum_i F_i . x_i                               external loads
 //! ```
 //!
-//! `xhat_i` is where the material now at node `i` was at the end of the previous substep.
+//! `xhat_i` is where the material now at node `i` was at the end of the previous substep (the
+//! friction slip is measured from it); `xbar_i` is the regulariser's anchor (the simulator uses
+//! the previous curve at the same arc length, so the regulariser damps lateral jumps without
+//! dragging material along the path).
 //! The bending target `b_j` (rest curvature, expressed in the twist-free Bishop frame carried from
 //! the clamp and rotated by each device's proximal rotation), the lumen cylinders `(c_i, P_i,
 //! rho_i)` and the friction tangent planes `T_i` are lagged: recomputed from the current iterate
@@ -127,8 +130,10 @@ pub struct RodProblem<'a> {
     pub rest_turn: &'a [(f64, f64)],
     /// First Bishop frame vector on edge 0 (unit, perpendicular to edge 0).
     pub frame_reference: V3,
-    /// Anchor of the regulariser and the friction slip: previous material positions, mm.
+    /// Anchor of the regulariser, mm.
     pub anchor: &'a [V3],
+    /// Anchor of the friction slip: where each node's material was, mm.
+    pub friction_anchor: &'a [V3],
     /// Regulariser stiffness per node, N/mm.
     pub regulariser: &'a [f64],
     /// Device outer radius per node, mm (the lumen allows `radius - device radius`).
@@ -178,7 +183,7 @@ pub fn barrier(p: &SolverParams, g: f64) -> (f64, f64, f64) {
     if g >= g0 {
         return (0.0, 0.0, 0.0);
     }
-    if !(g > 0.0) {
+    if g.is_nan() || g <= 0.0 {
         return (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY);
     }
     let dg = g - g0;
@@ -194,20 +199,33 @@ pub fn barrier(p: &SolverParams, g: f64) -> (f64, f64, f64) {
 fn edge_stiffness(p: &RodProblem, e: usize) -> f64 {
     let l = p.rest_length[e];
     let ei = p.bending_stiffness[e].max(p.bending_stiffness[e + 1]);
-    let ea = p.params.axial_stiffness_n.min(p.params.axial_to_bending_ratio * ei / (l * l));
+    let ea = p
+        .params
+        .axial_stiffness_n
+        .min(p.params.axial_to_bending_ratio * ei / (l * l));
     ea.max(1e-9) / l
 }
 
 impl RodSolver {
     /// Queries the lumen for each free node and freezes the wall cylinders.
-    fn update_walls<L: Lumen>(&mut self, p: &RodProblem, lumen: &L, x: &[V3], hints: &mut [LumenHint]) {
+    fn update_walls<L: Lumen>(
+        &mut self,
+        p: &RodProblem,
+        lumen: &L,
+        x: &[V3],
+        hints: &mut [LumenHint],
+    ) {
         let n = x.len();
         self.walls.resize(n, Wall::default());
         for i in p.fixed..n {
             let hit: LumenHit = lumen.query(x[i], hints[i]);
             hints[i] = hit.hint;
             let finite = hit.radius_mm.is_finite();
-            let allowed = if finite { (hit.radius_mm - p.device_radius[i]).max(MIN_ALLOWANCE_MM) } else { 0.0 };
+            let allowed = if finite {
+                (hit.radius_mm - p.device_radius[i]).max(MIN_ALLOWANCE_MM)
+            } else {
+                0.0
+            };
             let mut w = x[i] - hit.center;
             w -= hit.tangent * hit.tangent.dot(w);
             let normal = w.normalized_or(V3::ZERO);
@@ -215,8 +233,18 @@ impl RodSolver {
             // the previous cylinder over-approximated a corner) gets a slightly relaxed wall so the
             // barrier stays finite; the barrier then pushes it back in.
             let g0 = p.params.barrier_distance_mm;
-            let allowed = if finite { allowed.max(w.norm() + 0.25 * g0) } else { allowed };
-            self.walls[i] = Wall { center: hit.center, tangent: hit.tangent, allowed, normal, finite };
+            let allowed = if finite {
+                allowed.max(w.norm() + 0.25 * g0)
+            } else {
+                allowed
+            };
+            self.walls[i] = Wall {
+                center: hit.center,
+                tangent: hit.tangent,
+                allowed,
+                normal,
+                finite,
+            };
         }
     }
 
@@ -262,7 +290,9 @@ impl RodSolver {
             if k == 0.0 {
                 continue;
             }
-            let d = (x[j + 1] - x[j]) * (1.0 / p.rest_length[j]) - (x[j] - x[j - 1]) * (1.0 / p.rest_length[j - 1]) - self.targets[j];
+            let d = (x[j + 1] - x[j]) * (1.0 / p.rest_length[j])
+                - (x[j] - x[j - 1]) * (1.0 / p.rest_length[j - 1])
+                - self.targets[j];
             e += 0.5 * k * d.norm2();
         }
         let first_edge = p.fixed.saturating_sub(1);
@@ -285,9 +315,15 @@ impl RodSolver {
             }
             let mu_n = p.friction_force[i];
             if mu_n > 0.0 {
-                let y = dx - w.normal * w.normal.dot(dx);
+                let slip = x[i] - p.friction_anchor[i];
+                let y = slip - w.normal * w.normal.dot(slip);
                 let ny = y.norm();
-                e += mu_n * if ny < eps { 0.5 * ny * ny / eps } else { ny - 0.5 * eps };
+                e += mu_n
+                    * if ny < eps {
+                        0.5 * ny * ny / eps
+                    } else {
+                        ny - 0.5 * eps
+                    };
             }
             if !p.external_force.is_empty() {
                 e -= p.external_force[i].dot(x[i]);
@@ -397,7 +433,8 @@ impl RodSolver {
                     let mut blk = [[0.0; 3]; 3];
                     for a in 0..3 {
                         for b in 0..3 {
-                            let pab = (if a == b { 1.0 } else { 0.0 }) - w.tangent.get(a) * w.tangent.get(b);
+                            let pab = (if a == b { 1.0 } else { 0.0 })
+                                - w.tangent.get(a) * w.tangent.get(b);
                             let nn = nh.get(a) * nh.get(b);
                             blk[a][b] = ddb * nn - db * (pab - nn) / d;
                         }
@@ -407,14 +444,16 @@ impl RodSolver {
             }
             let mu_n = p.friction_force[i];
             if mu_n > 0.0 {
-                let y = dx - w.normal * w.normal.dot(dx);
+                let slip = x[i] - p.friction_anchor[i];
+                let y = slip - w.normal * w.normal.dot(slip);
                 let ny = y.norm();
                 let mut blk = [[0.0; 3]; 3];
                 if ny < eps {
                     self.add_grad(f, i, y * (mu_n / eps));
                     for a in 0..3 {
                         for b in 0..3 {
-                            let pab = (if a == b { 1.0 } else { 0.0 }) - w.normal.get(a) * w.normal.get(b);
+                            let pab = (if a == b { 1.0 } else { 0.0 })
+                                - w.normal.get(a) * w.normal.get(b);
                             blk[a][b] = mu_n / eps * pab;
                         }
                     }
@@ -423,7 +462,8 @@ impl RodSolver {
                     self.add_grad(f, i, yh * mu_n);
                     for a in 0..3 {
                         for b in 0..3 {
-                            let pab = (if a == b { 1.0 } else { 0.0 }) - w.normal.get(a) * w.normal.get(b);
+                            let pab = (if a == b { 1.0 } else { 0.0 })
+                                - w.normal.get(a) * w.normal.get(b);
                             blk[a][b] = mu_n / ny * (pab - yh.get(a) * yh.get(b));
                         }
                     }
@@ -449,10 +489,20 @@ impl RodSolver {
     /// Minimises the energy from the initial iterate `x` (fixed nodes already in place).
     /// `hints` are the lumen hints per node, updated in place. Never produces non-finite
     /// positions: on failure `x` is returned at its last finite iterate.
-    pub fn solve<L: Lumen>(&mut self, p: &RodProblem, lumen: &L, x: &mut [V3], hints: &mut [LumenHint]) -> SolveInfo {
+    pub fn solve<L: Lumen>(
+        &mut self,
+        p: &RodProblem,
+        lumen: &L,
+        x: &mut [V3],
+        hints: &mut [LumenHint],
+    ) -> SolveInfo {
         let n = x.len();
         if n <= p.fixed || n < 2 {
-            return SolveInfo { status: SolveStatus::Converged, iterations: 0, energy: 0.0 };
+            return SolveInfo {
+                status: SolveStatus::Converged,
+                iterations: 0,
+                energy: 0.0,
+            };
         }
         let m = 3 * (n - p.fixed);
         let mut status = SolveStatus::IterationLimit;
@@ -489,7 +539,12 @@ impl RodSolver {
             // Trust region on the node displacement.
             let mut max_disp = 0.0f64;
             for i in 0..m / 3 {
-                let d = V3::new(self.direction[3 * i], self.direction[3 * i + 1], self.direction[3 * i + 2]).norm();
+                let d = V3::new(
+                    self.direction[3 * i],
+                    self.direction[3 * i + 1],
+                    self.direction[3 * i + 2],
+                )
+                .norm();
                 max_disp = max_disp.max(d);
             }
             let mut scale = 1.0;
@@ -504,7 +559,11 @@ impl RodSolver {
                     continue;
                 }
                 let k = 3 * (i - p.fixed);
-                let dv = V3::new(self.direction[k], self.direction[k + 1], self.direction[k + 2]);
+                let dv = V3::new(
+                    self.direction[k],
+                    self.direction[k + 1],
+                    self.direction[k + 2],
+                );
                 let mut r = x[i] - w.center;
                 r -= w.tangent * w.tangent.dot(r);
                 let q = dv - w.tangent * w.tangent.dot(dv);
@@ -522,10 +581,16 @@ impl RodSolver {
                     }
                 }
             }
-            let slope: f64 = self.gradient.iter().zip(&self.direction).map(|(g, d)| g * d).sum::<f64>() * scale;
+            let slope: f64 = self
+                .gradient
+                .iter()
+                .zip(&self.direction)
+                .map(|(g, d)| g * d)
+                .sum::<f64>()
+                * scale;
             let e0 = self.energy(p, x);
             energy = e0;
-            if !(slope < 0.0) {
+            if slope.is_nan() || slope >= 0.0 {
                 status = SolveStatus::Converged;
                 break;
             }
@@ -536,7 +601,12 @@ impl RodSolver {
             for _ in 0..12 {
                 for i in p.fixed..n {
                     let k = 3 * (i - p.fixed);
-                    self.trial[i] = x[i] + V3::new(self.direction[k], self.direction[k + 1], self.direction[k + 2]) * alpha;
+                    self.trial[i] = x[i]
+                        + V3::new(
+                            self.direction[k],
+                            self.direction[k + 1],
+                            self.direction[k + 2],
+                        ) * alpha;
                 }
                 let e1 = self.energy(p, &self.trial);
                 if e1.is_finite() && e1 <= e0 + 1e-4 * (alpha / scale) * slope {
@@ -556,6 +626,10 @@ impl RodSolver {
                 break;
             }
         }
-        SolveInfo { status, iterations, energy }
+        SolveInfo {
+            status,
+            iterations,
+            energy,
+        }
     }
 }

@@ -12,7 +12,9 @@
 
 use crate::device::{DeviceId, DeviceSet};
 use crate::lumen::{Entry, Lumen, LumenHint};
-use crate::rod::{MIN_ALLOWANCE_MM, RodProblem, RodSolver, SolveStatus, SolverParams, stretch_stiffness, barrier};
+use crate::rod::{
+    MIN_ALLOWANCE_MM, RodProblem, RodSolver, SolveStatus, SolverParams, barrier, stretch_stiffness,
+};
 use crate::v3::V3;
 use serde::{Deserialize, Serialize};
 
@@ -163,6 +165,7 @@ struct Work {
     grid: Vec<f64>,
     x: Vec<V3>,
     anchor: Vec<V3>,
+    slip_anchor: Vec<V3>,
     hints: Vec<LumenHint>,
     rest_length: Vec<f64>,
     ei: Vec<f64>,
@@ -211,7 +214,13 @@ impl<L: Lumen> Simulator<L> {
             frame_reference,
             state,
             work: Work::default(),
-            last: StepReport { status: SolveStatus::Converged, iterations: 0, max_contact_force_n: 0.0, proximal_force_n: 0.0, max_penetration_mm: 0.0 },
+            last: StepReport {
+                status: SolveStatus::Converged,
+                iterations: 0,
+                max_contact_force_n: 0.0,
+                proximal_force_n: 0.0,
+                max_penetration_mm: 0.0,
+            },
         }
     }
 
@@ -254,10 +263,22 @@ impl<L: Lumen> Simulator<L> {
     /// settings). Continuing from it gives the same bits as continuing from where it was taken.
     pub fn restore(&mut self, state: &SimState) -> Result<(), RestoreError> {
         let n = state.nodes.len();
-        if n == 0 || state.arclength_mm.len() != n || state.hints.len() != n || state.contact_force_n.len() != n {
-            return Err(RestoreError::Inconsistent("per-node arrays must be non-empty and of equal length"));
+        if n == 0
+            || state.arclength_mm.len() != n
+            || state.hints.len() != n
+            || state.contact_force_n.len() != n
+        {
+            return Err(RestoreError::Inconsistent(
+                "per-node arrays must be non-empty and of equal length",
+            ));
         }
-        let finite = state.insertion_mm.iter().chain(&state.rotation_rad).chain(&state.arclength_mm).chain(&state.contact_force_n).all(|v| v.is_finite())
+        let finite = state
+            .insertion_mm
+            .iter()
+            .chain(&state.rotation_rad)
+            .chain(&state.arclength_mm)
+            .chain(&state.contact_force_n)
+            .all(|v| v.is_finite())
             && state.nodes.iter().all(|p| p.is_finite());
         if !finite {
             return Err(RestoreError::NonFinite);
@@ -300,7 +321,11 @@ impl<L: Lumen> Simulator<L> {
 
     /// Device that leads (its tip is more distal); the guidewire on a tie.
     pub fn leading_device(&self) -> DeviceId {
-        if self.state.insertion_mm[1] > self.state.insertion_mm[0] { DeviceId::Catheter } else { DeviceId::Guidewire }
+        if self.state.insertion_mm[1] > self.state.insertion_mm[0] {
+            DeviceId::Catheter
+        } else {
+            DeviceId::Guidewire
+        }
     }
 
     /// Point on the shared curve at arc length `s` from the entry (clamped), mm.
@@ -325,14 +350,22 @@ impl<L: Lumen> Simulator<L> {
     /// the leading device (clamped at the entry), mm.
     pub fn tracking_points(&self) -> [V3; 3] {
         let l = self.state.insertion_mm[self.leading_device().index()];
-        [self.point_at(l), self.point_at((l - 2.0).max(0.0)), self.point_at((l - 4.0).max(0.0))]
+        [
+            self.point_at(l),
+            self.point_at((l - 2.0).max(0.0)),
+            self.point_at((l - 4.0).max(0.0)),
+        ]
     }
 
     /// Advances one control step: clips the commands, moves the proximal ends over
     /// `substeps` physics substeps and solves each.
     pub fn step(&mut self, action: &Action) -> StepReport {
         let p = self.params;
-        let dt = if p.control_dt_s.is_finite() && p.control_dt_s > 0.0 { p.control_dt_s } else { 1.0 / 7.5 };
+        let dt = if p.control_dt_s.is_finite() && p.control_dt_s > 0.0 {
+            p.control_dt_s
+        } else {
+            1.0 / 7.5
+        };
         let n_sub = p.substeps.max(1);
         let mut target_ins = [0.0; 2];
         let mut rot_inc = [0.0; 2];
@@ -345,11 +378,23 @@ impl<L: Lumen> Simulator<L> {
             rot_inc[id.index()] = w.to_radians() * dt / n_sub as f64;
         }
         let start = self.state.insertion_mm;
-        let mut report = StepReport { status: SolveStatus::Converged, iterations: 0, max_contact_force_n: 0.0, proximal_force_n: 0.0, max_penetration_mm: 0.0 };
+        let mut report = StepReport {
+            status: SolveStatus::Converged,
+            iterations: 0,
+            max_contact_force_n: 0.0,
+            proximal_force_n: 0.0,
+            max_penetration_mm: 0.0,
+        };
         for k in 1..=n_sub {
             let f = k as f64 / n_sub as f64;
-            let ins = [start[0] + (target_ins[0] - start[0]) * f, start[1] + (target_ins[1] - start[1]) * f];
-            let rot = [self.state.rotation_rad[0] + rot_inc[0], self.state.rotation_rad[1] + rot_inc[1]];
+            let ins = [
+                start[0] + (target_ins[0] - start[0]) * f,
+                start[1] + (target_ins[1] - start[1]) * f,
+            ];
+            let rot = [
+                self.state.rotation_rad[0] + rot_inc[0],
+                self.state.rotation_rad[1] + rot_inc[1],
+            ];
             let r = self.substep(ins, rot, true);
             if r.status.severity() > report.status.severity() {
                 report.status = r.status;
@@ -368,7 +413,12 @@ impl<L: Lumen> Simulator<L> {
     /// route) with the given inserted lengths and rotations, then relaxes the shape with one
     /// frictionless solve. This makes start states (e.g. both devices in the carotid) without
     /// stepping there.
-    pub fn place_along(&mut self, path: &[V3], insertion_mm: [f64; 2], rotation_deg: [f64; 2]) -> StepReport {
+    pub fn place_along(
+        &mut self,
+        path: &[V3],
+        insertion_mm: [f64; 2],
+        rotation_deg: [f64; 2],
+    ) -> StepReport {
         let ins = [
             insertion_mm[0].clamp(0.0, self.devices.guidewire.length_mm),
             insertion_mm[1].clamp(0.0, self.devices.catheter.length_mm),
@@ -383,7 +433,11 @@ impl<L: Lumen> Simulator<L> {
         }
         let mut nodes = Vec::with_capacity(grid.len());
         for &s in &grid {
-            nodes.push(if path.len() < 2 { self.entry.point + self.entry.direction * s } else { curve_point_raw(&cum, path, s) });
+            nodes.push(if path.len() < 2 {
+                self.entry.point + self.entry.direction * s
+            } else {
+                curve_point_raw(&cum, path, s)
+            });
         }
         let mut hints = Vec::with_capacity(grid.len());
         let mut h = self.entry.hint;
@@ -412,9 +466,15 @@ impl<L: Lumen> Simulator<L> {
         let m = w.grid.len();
         let n = m + 1; // ghost node first
         let first_len = if m >= 2 { w.grid[1] - w.grid[0] } else { 1.0 };
-        let (old_s, old_x, old_h, old_f) = (&self.state.arclength_mm, &self.state.nodes, &self.state.hints, &self.state.contact_force_n);
+        let (old_s, old_x, old_h, old_f) = (
+            &self.state.arclength_mm,
+            &self.state.nodes,
+            &self.state.hints,
+            &self.state.contact_force_n,
+        );
         w.x.clear();
         w.anchor.clear();
+        w.slip_anchor.clear();
         w.hints.clear();
         w.reg.clear();
         w.radius.clear();
@@ -425,21 +485,36 @@ impl<L: Lumen> Simulator<L> {
         let ghost = self.entry.point - self.entry.direction * ghost_len;
         w.x.push(ghost);
         w.anchor.push(ghost);
+        w.slip_anchor.push(ghost);
         w.hints.push(self.entry.hint);
         w.reg.push(0.0);
         w.radius.push(0.0);
         w.friction.push(0.0);
-        let mu = if friction { p.friction_coefficient.max(0.0) } else { 0.0 };
+        let mu = if friction {
+            p.friction_coefficient.max(0.0)
+        } else {
+            0.0
+        };
         for k in 0..m {
             let s = w.grid[k];
-            let outer = if ins[1] + 1e-9 >= s && ins[1] > 0.0 { 1 } else { 0 };
+            let outer = if ins[1] + 1e-9 >= s && ins[1] > 0.0 {
+                1
+            } else {
+                0
+            };
             let sa = s - delta[outer];
-            w.anchor.push(curve_point(old_s, old_x, &self.entry, sa));
-            w.x.push(if k == 0 { self.entry.point } else { curve_point(old_s, old_x, &self.entry, s) });
+            w.slip_anchor
+                .push(curve_point(old_s, old_x, &self.entry, sa));
+            w.x.push(if k == 0 {
+                self.entry.point
+            } else {
+                curve_point(old_s, old_x, &self.entry, s)
+            });
             let j = nearest_index(old_s, s);
             w.hints.push(old_h[j]);
             w.reg.push(p.regulariser_n_per_mm.max(0.0));
-            w.radius.push(self.devices.get(DeviceId::ALL[outer]).outer_radius_mm());
+            w.radius
+                .push(self.devices.get(DeviceId::ALL[outer]).outer_radius_mm());
             w.friction.push(mu * interpolate(old_s, old_f, sa));
         }
         // Edges and vertex properties.
@@ -454,8 +529,16 @@ impl<L: Lumen> Simulator<L> {
         w.turn.push((0.0, 0.0));
         for k in 0..m {
             let s = w.grid[k];
-            let lo = if k == 0 { 0.0 } else { w.grid[k] - w.grid[k - 1] };
-            let hi = if k + 1 < m { w.grid[k + 1] - w.grid[k] } else { 0.0 };
+            let lo = if k == 0 {
+                0.0
+            } else {
+                w.grid[k] - w.grid[k - 1]
+            };
+            let hi = if k + 1 < m {
+                w.grid[k + 1] - w.grid[k]
+            } else {
+                0.0
+            };
             let (mut ei, mut a, mut b) = (0.0, 0.0, 0.0);
             let mut parts = [(0.0, 0.0); 2];
             for id in DeviceId::ALL {
@@ -498,6 +581,11 @@ impl<L: Lumen> Simulator<L> {
             }
         }
         let guess_backup: Vec<V3> = w.x.clone();
+        // The regulariser is anchored at the (projected) initial guess: the old curve at the same
+        // arc length. It damps lateral jumps without dragging material along the path; the
+        // friction slip is measured from the material's old position (`slip_anchor`).
+        w.anchor.clear();
+        w.anchor.extend_from_slice(&w.x);
         let problem = RodProblem {
             fixed: 2.min(n),
             rest_length: &w.rest_length,
@@ -505,13 +593,16 @@ impl<L: Lumen> Simulator<L> {
             rest_turn: &w.turn,
             frame_reference: self.frame_reference,
             anchor: &w.anchor,
+            friction_anchor: &w.slip_anchor,
             regulariser: &w.reg,
             device_radius: &w.radius,
             friction_force: &w.friction,
             external_force: &[],
             params: &p.solver,
         };
-        let mut info = w.solver.solve(&problem, &self.lumen, &mut w.x, &mut w.hints);
+        let mut info = w
+            .solver
+            .solve(&problem, &self.lumen, &mut w.x, &mut w.hints);
         if w.x.iter().any(|v| !v.is_finite()) {
             w.x.copy_from_slice(&guess_backup);
             info.status = SolveStatus::Recovered;
@@ -531,7 +622,8 @@ impl<L: Lumen> Simulator<L> {
             let d = r.norm();
             let mut pen = d - allowed;
             if pen > p.projection_threshold_mm {
-                w.x[i] = hit.center + r * ((allowed - 0.25 * p.projection_threshold_mm).max(0.0) / d);
+                w.x[i] =
+                    hit.center + r * ((allowed - 0.25 * p.projection_threshold_mm).max(0.0) / d);
                 info.status = SolveStatus::Recovered;
                 pen = (w.x[i] - hit.center).norm() - allowed;
             }
@@ -559,7 +651,13 @@ impl<L: Lumen> Simulator<L> {
         self.state.hints.clear();
         self.state.hints.extend_from_slice(&w.hints[1..]);
         self.state.contact_force_n = forces;
-        StepReport { status: info.status, iterations: info.iterations, max_contact_force_n: max_force, proximal_force_n: proximal, max_penetration_mm: max_pen }
+        StepReport {
+            status: info.status,
+            iterations: info.iterations,
+            max_contact_force_n: max_force,
+            proximal_force_n: proximal,
+            max_penetration_mm: max_pen,
+        }
     }
 }
 
@@ -668,6 +766,10 @@ fn curve_point_raw(cum: &[f64], path: &[V3], v: f64) -> V3 {
     }
     let k = cum.partition_point(|&a| a < v).max(1);
     let den = cum[k] - cum[k - 1];
-    let t = if den > 0.0 { (v - cum[k - 1]) / den } else { 0.0 };
+    let t = if den > 0.0 {
+        (v - cum[k - 1]) / den
+    } else {
+        0.0
+    };
     path[k - 1].lerp(path[k], t)
 }

@@ -20,7 +20,11 @@ pub struct V3 {
 
 impl V3 {
     /// The zero vector.
-    pub const ZERO: V3 = V3 { x: 0.0, y: 0.0, z: 0.0 };
+    pub const ZERO: V3 = V3 {
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+    };
 
     /// Builds a vector from its components.
     pub const fn new(x: f64, y: f64, z: f64) -> V3 {
@@ -59,7 +63,11 @@ impl V3 {
     #[inline]
     pub fn normalized_or(self, fallback: V3) -> V3 {
         let n = self.norm();
-        if n > 1e-300 && n.is_finite() { self * (1.0 / n) } else { fallback }
+        if n > 1e-300 && n.is_finite() {
+            self * (1.0 / n)
+        } else {
+            fallback
+        }
     }
 
     /// Component `k` (0, 1, 2).

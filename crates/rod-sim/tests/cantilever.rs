@@ -1,9 +1,9 @@
 //! Acceptance 1: a clamped straight rod under a tip load matches beam theory (small load) and
 //! the elastica (large load).
 
+use rod_sim::V3;
 use rod_sim::lumen::{FreeSpace, LumenHint};
 use rod_sim::rod::{RodProblem, RodSolver, SolveStatus, SolverParams};
-use rod_sim::V3;
 
 const L: f64 = 100.0;
 const EI: f64 = 100.0;
@@ -15,7 +15,9 @@ fn cantilever(n: usize, load_n: f64) -> (V3, SolveStatus, u32) {
     // The ghost edge is very short so that the clamp vertex's bending cell is [0, h/2]: the
     // clamp then sits exactly at the entry node (a full-length ghost edge would move it h/2 back).
     let ghost = 1e-3 * h;
-    let mut x: Vec<V3> = (0..nodes).map(|i| V3::new((i as f64 - 1.0) * h, 0.0, 0.0)).collect();
+    let mut x: Vec<V3> = (0..nodes)
+        .map(|i| V3::new((i as f64 - 1.0) * h, 0.0, 0.0))
+        .collect();
     x[0] = V3::new(-ghost, 0.0, 0.0);
     let anchor = x.clone();
     let mut rest_length = vec![h; nodes - 1];
@@ -27,7 +29,12 @@ fn cantilever(n: usize, load_n: f64) -> (V3, SolveStatus, u32) {
     let zeros = vec![0.0; nodes];
     let mut force = vec![V3::ZERO; nodes];
     force[nodes - 1] = V3::new(0.0, 0.0, -load_n);
-    let params = SolverParams { max_iterations: 200, tolerance_mm: 1e-7, max_step_mm: 20.0, ..SolverParams::default() };
+    let params = SolverParams {
+        max_iterations: 200,
+        tolerance_mm: 1e-7,
+        max_step_mm: 20.0,
+        ..SolverParams::default()
+    };
     let problem = RodProblem {
         fixed: 2,
         rest_length: &rest_length,
@@ -35,13 +42,17 @@ fn cantilever(n: usize, load_n: f64) -> (V3, SolveStatus, u32) {
         rest_turn: &turn,
         frame_reference: V3::new(0.0, 1.0, 0.0),
         anchor: &anchor,
+        friction_anchor: &anchor,
         regulariser: &zeros,
         device_radius: &zeros,
         friction_force: &zeros,
         external_force: &force,
         params: &params,
     };
-    let lumen = FreeSpace { entry_point: V3::ZERO, entry_direction: V3::new(1.0, 0.0, 0.0) };
+    let lumen = FreeSpace {
+        entry_point: V3::ZERO,
+        entry_direction: V3::new(1.0, 0.0, 0.0),
+    };
     let mut hints = vec![LumenHint::default(); nodes];
     let mut solver = RodSolver::default();
     let info = solver.solve(&problem, &lumen, &mut x, &mut hints);
@@ -74,7 +85,11 @@ fn elastica(load_n: f64) -> (f64, f64) {
     let (mut lo, mut hi) = (0.0, k * L);
     for _ in 0..80 {
         let mid = 0.5 * (lo + hi);
-        if integrate(mid).0 > 0.0 { hi = mid } else { lo = mid }
+        if integrate(mid).0 > 0.0 {
+            hi = mid
+        } else {
+            lo = mid
+        }
     }
     let (_, x, z) = integrate(0.5 * (lo + hi));
     (x, z)
@@ -88,7 +103,10 @@ fn small_load_matches_beam_theory_within_1_percent() {
     let analytic = load * L * L * L / (3.0 * EI);
     let got = -tip.z;
     let err = (got - analytic).abs() / analytic;
-    assert!(err < 0.01, "deflection {got} vs FL^3/3EI = {analytic} (rel err {err})");
+    assert!(
+        err < 0.01,
+        "deflection {got} vs FL^3/3EI = {analytic} (rel err {err})"
+    );
 }
 
 #[test]
@@ -96,10 +114,19 @@ fn large_deflection_matches_the_elastica_within_2_percent() {
     let load = 2.0 * EI / (L * L); // FL^2/EI = 2
     let (x_ref, z_ref) = elastica(load);
     // Bisshopp & Drucker (1945) tabulate delta/L = 0.4935 for FL^2/EI = 2: check the reference.
-    assert!((z_ref / L - 0.4935).abs() < 0.002, "elastica reference {}", z_ref / L);
+    assert!(
+        (z_ref / L - 0.4935).abs() < 0.002,
+        "elastica reference {}",
+        z_ref / L
+    );
     let (tip, status, iters) = cantilever(100, load);
     assert_eq!(status, SolveStatus::Converged, "after {iters} iterations");
     let err_z = (-tip.z - z_ref).abs() / z_ref;
     let err_x = (tip.x - x_ref).abs() / x_ref;
-    assert!(err_z < 0.02 && err_x < 0.02, "tip ({}, {}) vs elastica ({x_ref}, {z_ref})", tip.x, -tip.z);
+    assert!(
+        err_z < 0.02 && err_x < 0.02,
+        "tip ({}, {}) vs elastica ({x_ref}, {z_ref})",
+        tip.x,
+        -tip.z
+    );
 }

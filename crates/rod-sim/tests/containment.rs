@@ -4,13 +4,28 @@
 mod common;
 
 use proptest::prelude::*;
-use rod_sim::{Action, CurvedTube, DeviceAction, DeviceId, DeviceSet, Lumen, SimParams, Simulator, TubeNetwork, V3};
+use rod_sim::{
+    Action, CurvedTube, DeviceAction, DeviceId, DeviceSet, Lumen, SimParams, Simulator,
+    TubeNetwork, V3,
+};
 
 fn action_strategy() -> impl Strategy<Value = Action> {
-    (-40.0..60.0f64, -250.0..250.0f64, -40.0..60.0f64, -250.0..250.0f64).prop_map(|(a, b, c, d)| Action {
-        guidewire: DeviceAction { translation_mm_s: a, rotation_deg_s: b },
-        catheter: DeviceAction { translation_mm_s: c, rotation_deg_s: d },
-    })
+    (
+        -40.0..60.0f64,
+        -250.0..250.0f64,
+        -40.0..60.0f64,
+        -250.0..250.0f64,
+    )
+        .prop_map(|(a, b, c, d)| Action {
+            guidewire: DeviceAction {
+                translation_mm_s: a,
+                rotation_deg_s: b,
+            },
+            catheter: DeviceAction {
+                translation_mm_s: c,
+                rotation_deg_s: d,
+            },
+        })
 }
 
 /// Exact clearance check independent of the solver's hints.
@@ -21,9 +36,17 @@ fn check<L: Lumen>(sim: &Simulator<L>, clearance: impl Fn(V3) -> f64) -> Result<
     for (i, p) in st.nodes.iter().enumerate() {
         prop_assert!(p.is_finite(), "node {i} not finite");
         prop_assert!(st.contact_force_n[i].is_finite());
-        let r = if st.arclength_mm[i] <= st.insertion_mm[DeviceId::Catheter.index()] + 1e-9 { cath_r } else { wire_r };
+        let r = if st.arclength_mm[i] <= st.insertion_mm[DeviceId::Catheter.index()] + 1e-9 {
+            cath_r
+        } else {
+            wire_r
+        };
         let pen = r - clearance(*p);
-        prop_assert!(pen <= 0.1, "node {i} at s = {} penetrates {pen} mm", st.arclength_mm[i]);
+        prop_assert!(
+            pen <= 0.1,
+            "node {i} at s = {} penetrates {pen} mm",
+            st.arclength_mm[i]
+        );
     }
     let r = sim.last_report();
     prop_assert!(r.max_contact_force_n.is_finite() && r.proximal_force_n.is_finite());
@@ -31,7 +54,11 @@ fn check<L: Lumen>(sim: &Simulator<L>, clearance: impl Fn(V3) -> f64) -> Result<
 }
 
 fn run_network(net: TubeNetwork, actions: &[Action], preset: &str) -> Result<(), TestCaseError> {
-    let mut sim = Simulator::new(net.clone(), DeviceSet::preset(preset).unwrap(), SimParams::default());
+    let mut sim = Simulator::new(
+        net.clone(),
+        DeviceSet::preset(preset).unwrap(),
+        SimParams::default(),
+    );
     for (k, a) in actions.iter().enumerate() {
         // Hold each random action for a few steps so the devices travel far.
         for _ in 0..(1 + k % 4) {

@@ -12,19 +12,29 @@ fn actions(n: usize, seed: u64) -> Vec<Action> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..n)
         .map(|_| Action {
-            guidewire: DeviceAction { translation_mm_s: rng.random_range(-15.0..40.0), rotation_deg_s: rng.random_range(-180.0..180.0) },
-            catheter: DeviceAction { translation_mm_s: rng.random_range(-15.0..40.0), rotation_deg_s: rng.random_range(-90.0..90.0) },
+            guidewire: DeviceAction {
+                translation_mm_s: rng.random_range(-15.0..40.0),
+                rotation_deg_s: rng.random_range(-180.0..180.0),
+            },
+            catheter: DeviceAction {
+                translation_mm_s: rng.random_range(-15.0..40.0),
+                rotation_deg_s: rng.random_range(-90.0..90.0),
+            },
         })
         .collect()
 }
 
 fn sim() -> Simulator<TubeNetwork> {
-    Simulator::new(common::y_bifurcation(), DeviceSet::preset("paper").unwrap(), SimParams::default())
+    Simulator::new(
+        common::y_bifurcation(),
+        DeviceSet::preset("paper").unwrap(),
+        SimParams::default(),
+    )
 }
 
 /// Golden value of `SimState::bit_hash` after the 500 steps below (x86_64, Rust's std libm calls).
 /// Changing the physics changes it on purpose: update it in the same commit, saying why.
-const GOLDEN: u64 = 0x2d17_7ff3_02a5_e328;
+const GOLDEN: u64 = 0x5621_b7d8_4c31_1de7;
 
 #[test]
 fn golden_hash_after_500_steps() {
@@ -34,7 +44,10 @@ fn golden_hash_after_500_steps() {
         assert!(r.max_penetration_mm.is_finite());
     }
     let h = s.state().bit_hash();
-    assert_eq!(h, GOLDEN, "state hash {h:#018x} differs from the golden value");
+    assert_eq!(
+        h, GOLDEN,
+        "state hash {h:#018x} differs from the golden value"
+    );
 }
 
 #[test]

@@ -35,12 +35,16 @@ pub fn y_bifurcation() -> TubeNetwork {
 pub fn synthetic_arch() -> TubeNetwork {
     let desc = line(V3::ZERO, V3::new(0.0, 0.0, 300.0), 2.0);
     let nd = desc.len();
-    let desc_r: Vec<f64> = (0..nd).map(|i| 6.0 + 5.0 * i as f64 / (nd - 1) as f64).collect();
+    let desc_r: Vec<f64> = (0..nd)
+        .map(|i| 6.0 + 5.0 * i as f64 / (nd - 1) as f64)
+        .collect();
     let c = V3::new(-35.0, 0.0, 300.0);
-    let arch: Vec<V3> = (0..=90).map(|i| {
-        let phi = std::f64::consts::PI * i as f64 / 90.0;
-        c + V3::new(35.0 * phi.cos(), 0.0, 35.0 * phi.sin())
-    }).collect();
+    let arch: Vec<V3> = (0..=90)
+        .map(|i| {
+            let phi = std::f64::consts::PI * i as f64 / 90.0;
+            c + V3::new(35.0 * phi.cos(), 0.0, 35.0 * phi.sin())
+        })
+        .collect();
     let na = arch.len();
     let arch_r = vec![12.0; na];
     let at = |deg: f64| {

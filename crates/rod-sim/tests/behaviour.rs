@@ -1,0 +1,268 @@
+//! Acceptance 5 (steering), 6 (friction) and 7 (coaxial behaviour).
+
+mod common;
+
+use rod_sim::{
+    Action, CArm, CurvedTube, DeviceAction, DeviceId, DeviceSet, Lumen, SimParams, Simulator,
+    TubeNetwork, V3,
+};
+
+fn push(v: f64, w: f64, cath_v: f64) -> Action {
+    Action {
+        guidewire: DeviceAction {
+            translation_mm_s: v,
+            rotation_deg_s: w,
+        },
+        catheter: DeviceAction {
+            translation_mm_s: cath_v,
+            rotation_deg_s: 0.0,
+        },
+    }
+}
+
+fn branch_of_tip(sim: &Simulator<TubeNetwork>, net: &TubeNetwork) -> String {
+    let tip = sim.tip_position(DeviceId::Guidewire);
+    let hint = sim.state().hints.last().copied().unwrap_or_default();
+    let h = net.query(tip, hint);
+    net.branches()[h.hint.branch as usize].name.clone()
+}
+
+/// Wire tip placed at `arch_mm` along the arch, bend rotated by `rotation_deg`, catheter 60 mm
+/// behind; then pushed 90 mm.
+fn steer(arch_mm: f64, rotation_deg: f64) -> String {
+    let net = common::synthetic_arch();
+    let route = net.route_to("ascending").unwrap();
+    let mut sim = Simulator::new(
+        net.clone(),
+        DeviceSet::preset("realistic").unwrap(),
+        SimParams::default(),
+    );
+    let wire = 298.0 + arch_mm;
+    sim.place_along(&route, [wire, wire - 60.0], [rotation_deg, 0.0]);
+    for _ in 0..17 {
+        sim.step(&push(40.0, 0.0, 0.0));
+    }
+    let b = branch_of_tip(&sim, &net);
+    eprintln!("tip at {arch_mm} mm along the arch, rotation {rotation_deg} deg -> {b}");
+    b
+}
+
+#[test]
+fn angled_tip_towards_the_lcca_enters_it_and_away_follows_the_arch() {
+    assert_eq!(steer(38.0, 90.0), "lcca");
+    assert_ne!(steer(38.0, -90.0), "lcca");
+}
+
+#[test]
+fn angled_tip_towards_the_bct_enters_it_and_away_follows_the_arch() {
+    assert_eq!(steer(66.0, 90.0), "bct");
+    let away = steer(66.0, -90.0);
+    assert!(away == "arch" || away == "ascending", "went to {away}");
+}
+
+#[test]
+fn rotating_the_wire_180_degrees_flips_the_projected_tip_direction() {
+    let tube = CurvedTube {
+        lead_in_mm: 400.0,
+        bend_radius_mm: 50.0,
+        bend_angle_rad: 0.0,
+        lead_out_mm: 0.0,
+        radius_mm: 10.0,
+    };
+    let mut sim = Simulator::new(
+        tube,
+        DeviceSet::preset("realistic").unwrap(),
+        SimParams::default(),
+    );
+    let path: Vec<V3> = (0..=300).map(|i| tube.point_at(i as f64)).collect();
+    sim.place_along(&path, [150.0, 120.0], [90.0, 0.0]);
+    let carm = CArm::default();
+    let lateral = |sim: &Simulator<CurvedTube>| {
+        let t = sim.tracking_points().map(|p| carm.project(p));
+        let axis = carm.project(V3::new(0.0, 0.0, 1.0));
+        let d = [t[0][0] - t[2][0], t[0][1] - t[2][1]];
+        // Component of the projected tip direction perpendicular to the projected shaft axis.
+        (d[0] * axis[1] - d[1] * axis[0]) / (d[0] * d[0] + d[1] * d[1]).sqrt()
+    };
+    let before = lateral(&sim);
+    for _ in 0..15 {
+        sim.step(&push(0.0, 90.0, 0.0)); // 15 * 12 deg = 180 deg
+    }
+    assert!((sim.rotation_deg(DeviceId::Guidewire) - 270.0).abs() < 1e-9);
+    let after = lateral(&sim);
+    eprintln!("projected lateral tip direction: {before:.3} -> {after:.3}");
+    assert!(
+        before.abs() > 0.2,
+        "tip should point sideways, lateral {before}"
+    );
+    assert!(
+        before * after < 0.0 && after.abs() > 0.2,
+        "lateral before {before}, after {after}"
+    );
+}
+
+fn mean_push_force(mu: f64) -> f64 {
+    let net = common::synthetic_arch();
+    let route = net.route_to("ascending").unwrap();
+    let params = SimParams {
+        friction_coefficient: mu,
+        ..SimParams::default()
+    };
+    let mut sim = Simulator::new(net, DeviceSet::preset("realistic").unwrap(), params);
+    sim.place_along(&route, [330.0, 280.0], [0.0, 0.0]);
+    let mut total = 0.0;
+    for k in 0..12 {
+        let r = sim.step(&push(20.0, 0.0, 20.0));
+        if k >= 4 {
+            total += r.proximal_force_n;
+        }
+    }
+    total / 8.0
+}
+
+#[test]
+fn proximal_force_grows_with_the_friction_coefficient() {
+    let f0 = mean_push_force(0.0);
+    let f1 = mean_push_force(0.1);
+    let f3 = mean_push_force(0.3);
+    eprintln!("mean proximal force: mu 0 {f0:.4} N, 0.1 {f1:.4} N, 0.3 {f3:.4} N");
+    assert!(
+        f0 < f1 && f1 < f3,
+        "push force mu=0: {f0}, 0.1: {f1}, 0.3: {f3}"
+    );
+}
+
+#[test]
+fn high_friction_stalls_the_tip_while_the_shaft_bows_without_teleporting() {
+    // A tight 150 deg bend in a 4 mm tube: with mu = 1.5 pushing cannot slide the wire through.
+    let tube = CurvedTube {
+        lead_in_mm: 150.0,
+        bend_radius_mm: 15.0,
+        bend_angle_rad: 2.6,
+        lead_out_mm: 150.0,
+        radius_mm: 4.0,
+    };
+    let path: Vec<V3> = (0..=330).map(|i| tube.point_at(i as f64)).collect();
+    let run = |mu: f64| {
+        let params = SimParams {
+            friction_coefficient: mu,
+            ..SimParams::default()
+        };
+        let mut sim = Simulator::new(tube, DeviceSet::preset("paper").unwrap(), params);
+        sim.place_along(&path, [200.0, 0.0], [0.0, 0.0]);
+        let tip0 = sim.tip_position(DeviceId::Guidewire);
+        let mut prev = tip0;
+        let mut max_jump = 0.0f64;
+        for _ in 0..8 {
+            sim.step(&push(30.0, 0.0, 0.0));
+            let tip = sim.tip_position(DeviceId::Guidewire);
+            max_jump = max_jump.max((tip - prev).norm());
+            prev = tip;
+        }
+        // Bowing: extra arc length the shaft stores in the straight lead-in (length of device
+        // before it first reaches z = 140 mm, minus 140).
+        let st = sim.state();
+        let k = st.nodes.iter().position(|p| p.z >= 140.0).unwrap();
+        let bow = st.arclength_mm[k] - 140.0;
+        ((prev - tip0).norm(), bow, max_jump)
+    };
+    let (adv_low, bow_low, _) = run(0.0);
+    let (adv_high, bow_high, jump_high) = run(1.5);
+    let pushed = 8.0 * 30.0 / 7.5;
+    eprintln!(
+        "pushed {pushed} mm: tip advanced {adv_low:.2} (mu 0) vs {adv_high:.2} (mu 1.5); extra shaft length {bow_low:.2} vs {bow_high:.2} mm; largest tip jump {jump_high:.2} mm"
+    );
+    assert!(
+        adv_low > 0.7 * pushed,
+        "frictionless tip advanced {adv_low} of {pushed} mm"
+    );
+    assert!(
+        adv_high < 0.5 * adv_low,
+        "high friction tip advanced {adv_high} (frictionless {adv_low})"
+    );
+    assert!(
+        bow_high > bow_low + 2.0,
+        "extra shaft length in the lead-in: high friction {bow_high} mm vs frictionless {bow_low} mm"
+    );
+    assert!(
+        jump_high <= pushed / 8.0 + 0.5,
+        "tip jumped {jump_high} mm in one step"
+    );
+}
+
+#[test]
+fn catheter_follows_the_wire_and_wire_retraction_restores_its_own_shape() {
+    let net = common::synthetic_arch();
+    let route = net.route_to("bct").unwrap();
+    let mut sim = Simulator::new(
+        net.clone(),
+        DeviceSet::preset("realistic").unwrap(),
+        SimParams::default(),
+    );
+    let len: f64 = route.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+    sim.place_along(&route, [len - 10.0, len - 120.0], [0.0, 0.0]);
+    let wire_path: Vec<V3> = sim.device_nodes(DeviceId::Guidewire).to_vec();
+    for _ in 0..15 {
+        sim.step(&push(0.0, 0.0, 40.0)); // catheter +80 mm over the wire
+    }
+    let tip = sim.tip_position(DeviceId::Catheter);
+    let dist = wire_path
+        .windows(2)
+        .map(|w| seg_dist(tip, w[0], w[1]))
+        .fold(f64::INFINITY, f64::min);
+    eprintln!("catheter tip {dist:.3} mm from the wire's earlier path");
+    assert!(dist < 1.0, "catheter tip {dist} mm from the wire's path");
+
+    // Shape: wire tip flush with the catheter tip in a wide straight tube bends the catheter tip;
+    // once the wire is pulled 50 mm back the catheter's own (straight) shape returns.
+    let tube = CurvedTube {
+        lead_in_mm: 400.0,
+        bend_radius_mm: 50.0,
+        bend_angle_rad: 0.0,
+        lead_out_mm: 0.0,
+        radius_mm: 10.0,
+    };
+    let path: Vec<V3> = (0..=300).map(|i| tube.point_at(i as f64)).collect();
+    let mut s2 = Simulator::new(
+        tube,
+        DeviceSet::preset("realistic").unwrap(),
+        SimParams::default(),
+    );
+    s2.place_along(&path, [150.0, 150.0], [90.0, 0.0]);
+    for _ in 0..3 {
+        s2.step(&push(0.0, 0.0, 0.0));
+    }
+    // Distal bend of the catheter: angle between its tip direction and its direction 25 mm back.
+    let bend = |s: &Simulator<CurvedTube>| {
+        let l = s.insertion_mm(DeviceId::Catheter);
+        let back =
+            (s.point_at(l - 20.0) - s.point_at(l - 25.0)).normalized_or(V3::new(0.0, 0.0, 1.0));
+        s.tip_direction(DeviceId::Catheter)
+            .dot(back)
+            .clamp(-1.0, 1.0)
+            .acos()
+            .to_degrees()
+    };
+    let with_wire = bend(&s2);
+    for _ in 0..10 {
+        s2.step(&push(-40.0, 0.0, 0.0)); // wire -53 mm
+    }
+    let without = bend(&s2);
+    eprintln!(
+        "catheter distal bend: {with_wire:.2} deg with the wire tip inside, {without:.2} deg after retraction"
+    );
+    assert!(
+        with_wire > 5.0,
+        "catheter tip bend with the wire's tip inside: {with_wire} deg"
+    );
+    assert!(
+        without < 1.0,
+        "catheter tip bend after retraction: {without} deg"
+    );
+}
+
+fn seg_dist(p: V3, a: V3, b: V3) -> f64 {
+    let e = b - a;
+    let t = ((p - a).dot(e) / e.norm2()).clamp(0.0, 1.0);
+    (p - (a + e * t)).norm()
+}
