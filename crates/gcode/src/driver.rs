@@ -343,7 +343,9 @@ impl Driver {
             self.journal.extend(lines.iter().cloned());
         }
         self.shared.lock().requested_lines += lines.len() as u64;
-        let _ = self.tx.send(Request::Lines(lines));
+        if self.tx.send(Request::Lines(lines)).is_err() {
+            self.io_thread_gone();
+        }
     }
 
     fn wait_until(
@@ -374,6 +376,15 @@ impl Driver {
                 .wait_timeout(g, deadline - now)
                 .unwrap_or_else(|e| e.into_inner())
                 .0;
+        }
+    }
+
+    /// Records a failure if the I/O thread has ended without one (it never should: this guards
+    /// against a panic there leaving the caller believing commands are sent).
+    fn io_thread_gone(&self) {
+        let mut s = self.shared.lock();
+        if s.failure.is_none() {
+            s.failure = Some(DriverError::Disconnected("I/O thread ended".into()));
         }
     }
 
@@ -416,6 +427,9 @@ impl Driver {
     /// fails with [`DriverError::QueueFull`] when the link is behind, and with the link's error
     /// once the link has failed.
     pub fn step(&mut self, cmd: &StepCommand) -> Result<PlannedMove, DriverError> {
+        if self.thread.as_ref().is_none_or(|t| t.is_finished()) {
+            self.io_thread_gone();
+        }
         {
             let s = self.shared.lock();
             if let Some(f) = &s.failure {
