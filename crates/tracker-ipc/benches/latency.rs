@@ -2,10 +2,12 @@
 //!
 //! `cargo bench -p tracker-ipc` runs this (harness = false). The process re-executes itself as
 //! the publisher (`TRACKER_IPC_BENCH_ROLE=publisher`), which stamps each sample with
-//! CLOCK_REALTIME just before sending, 1 kHz; the subscriber stamps on receipt. The difference is
+//! CLOCK_REALTIME just before sending, at 1 kHz until told to stop; the subscriber stamps on receipt. The difference is
 //! the one-way latency (same machine, same clock). Printed: p50, p99 and max per wait mode.
 
 use std::process::{Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use tracker_ipc::transport::{TipPublisher, TipSubscriber};
@@ -40,16 +42,23 @@ fn publisher_main() {
     let settings = settings_from_env();
     let publ = TipPublisher::<ipc::Service>::new(&settings, &settings.tip_service).unwrap();
     assert!(publ.wait_for_subscribers(1, Duration::from_secs(20)));
-    let total = 2 * (WARMUP + SAMPLES_PER_MODE);
-    for i in 0..total {
+    // Publish until the subscriber has enough and closes our stdin (samples it misses while
+    // busy are gaps, not a stall).
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop_reader = Arc::clone(&stop);
+    std::thread::spawn(move || {
+        let mut rest = Vec::new();
+        let _ = std::io::Read::read_to_end(&mut std::io::stdin(), &mut rest);
+        stop_reader.store(true, Ordering::Relaxed);
+    });
+    let mut i = 0;
+    while !stop.load(Ordering::Relaxed) {
         std::thread::sleep(PERIOD);
         let mut tip = frame(i);
         tip.capture_time_ns = now_ns();
         publ.publish(&tip).unwrap();
+        i += 1;
     }
-    // Stay until the subscriber has read everything (it closes our stdin by exiting).
-    let mut rest = Vec::new();
-    let _ = std::io::Read::read_to_end(&mut std::io::stdin(), &mut rest);
 }
 
 fn collect(sub: &mut TipSubscriber<ipc::Service>, n: u64, busy: bool) -> Vec<f64> {
