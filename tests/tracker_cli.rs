@@ -52,6 +52,13 @@ impl Domain {
     }
 }
 
+impl Drop for Domain {
+    /// Best effort, also when a test failed before `teardown`.
+    fn drop(&mut self) {
+        let _ = self.settings().remove_domain_segment();
+    }
+}
+
 #[test]
 fn replayed_recording_is_echoed_in_order() {
     let domain = Domain::new("replay");

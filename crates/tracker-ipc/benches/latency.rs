@@ -95,6 +95,7 @@ fn main() {
     let root = std::env::temp_dir().join(format!("hmmarl-bench-{}", std::process::id()));
     let prefix = format!("hmbench{}_", std::process::id());
     let settings = IpcSettings::isolated(&prefix, &root);
+    let _cleanup = Cleanup(settings.clone());
     let mut sub = TipSubscriber::<ipc::Service>::new(
         &settings,
         &settings.tip_service,
@@ -129,7 +130,14 @@ fn main() {
     );
     drop(child.stdin.take());
     child.wait().unwrap();
-    drop(sub);
-    let _ = settings.remove_domain_segment();
-    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Removes the bench's iceoryx2 domain on exit, also after a panic.
+struct Cleanup(IpcSettings);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        let _ = self.0.remove_domain_segment();
+        let _ = std::fs::remove_dir_all(&self.0.root_path);
+    }
 }

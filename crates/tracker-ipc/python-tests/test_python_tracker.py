@@ -105,19 +105,22 @@ def test_rust_decodes_python_samples_exactly(domain):
         publisher = tracker.TipPublisher(prefix, root, "hmmarl/tracker/tip")
         assert publisher.wait_for_subscriber(20.0), "echo did not subscribe"
         base = time.time_ns()
-        sent = []
+        sent, lines = [], []
         for i in range(count):
             sample = tracker.make_sample(i, base + i * 2_000_000, 200.0, 150.0)
             publisher.publish(sample)
             sent.append(sample)
-            time.sleep(0.002)  # a tracker's pace, not a burst beyond the 16-sample buffer
+            # Lock-step: read the echo of this sample before sending the next, so a busy machine
+            # cannot overflow the 16-sample buffer and the comparison stays exact.
+            line = echo.stdout.readline()
+            assert line, echo.stderr.read()
+            lines.append(json.loads(line))
         out, err = echo.communicate(timeout=60)
     finally:
         if echo.poll() is None:
             echo.kill()
     assert echo.returncode == 0, err
-    lines = [json.loads(line) for line in out.splitlines()]
-    assert len(lines) == count, (out, err)
+    assert out == "" and len(lines) == count, (out, err)
     for decoded, sample in zip(lines, sent):
         assert decoded["sequence"] == sample.sequence
         assert decoded["capture_time_ns"] == sample.capture_time_ns

@@ -24,11 +24,12 @@ const BASE: &str = "TRACKER_IPC_CHILD_BASE_NS";
 const FIRST: &str = "TRACKER_IPC_CHILD_FIRST_SEQ";
 const LONG: Duration = Duration::from_secs(10);
 
-/// Frame `i` as the child sends it: capture stamps 1 ms apart from a base the parent chooses.
+/// Frame `i` as the child sends it: capture stamps 1 us apart from a base the parent takes
+/// before spawning the child (so every stamp lies in the past when it is received).
 fn frame(i: u64, base_ns: u64) -> TrackedTip {
     TrackedTip {
         sequence: i,
-        ..tip(i % 50, base_ns + i * 1_000_000)
+        ..tip(i % 50, base_ns + i * 1_000)
     }
 }
 
@@ -36,8 +37,8 @@ fn env_u64(name: &str) -> u64 {
     std::env::var(name).unwrap().parse().unwrap()
 }
 
-/// Child side: waits for the parent's subscriber, publishes `COUNT` frames 1 ms apart starting at
-/// sequence `FIRST`, then stays alive and silent until its stdin closes (the parent drops it or
+/// Child side: waits for the parent's subscriber, publishes `COUNT` frames (each acknowledged
+/// before the next) starting at sequence `FIRST`, then stays alive and silent until its stdin closes (the parent drops it or
 /// kills the child), then ends normally so its resources are released.
 #[test]
 fn child_process_entry() {
@@ -49,12 +50,19 @@ fn child_process_entry() {
         &std::env::var(PREFIX).unwrap(),
         std::path::Path::new(&std::env::var(ROOT).unwrap()),
     );
-    let publ = TipPublisher::<ipc::Service>::new(&settings, &settings.tip_service).unwrap();
+    let publ = TipPublisher::<ipc::Service>::new(&settings, &settings.tip_service)
+        .unwrap()
+        .with_acknowledgements()
+        .unwrap();
     assert!(publ.wait_for_subscribers(1, LONG), "no subscriber");
     let (first, count, base) = (env_u64(FIRST), env_u64(COUNT), env_u64(BASE));
     for i in first..first + count {
-        publ.publish(&frame(i, base)).unwrap();
-        std::thread::sleep(Duration::from_millis(1));
+        // Acknowledged: one sample in flight at a time, so a loaded machine cannot overflow
+        // the subscriber's buffer and turn the exact comparison into a flaky one.
+        assert!(
+            publ.publish_acknowledged(&frame(i, base), LONG).unwrap(),
+            "no receipt for {i}"
+        );
     }
     let mut rest = Vec::new();
     let _ = std::io::stdin().read_to_end(&mut rest);
@@ -99,7 +107,10 @@ fn sequence_time_and_content_survive_the_process_boundary() {
     let world = World::new("xseq");
     let s = &world.settings;
     {
-        let mut sub = TipSubscriber::<ipc::Service>::new(s, &s.tip_service, LONG).unwrap();
+        let mut sub = TipSubscriber::<ipc::Service>::new(s, &s.tip_service, LONG)
+            .unwrap()
+            .acknowledging()
+            .unwrap();
         let base = now_ns();
         let child = spawn_publisher(&world, 0, 50, base);
         for i in 0..50 {
@@ -108,8 +119,11 @@ fn sequence_time_and_content_survive_the_process_boundary() {
             assert_eq!(r.info.sequence, i);
             assert_eq!((r.info.gap, r.info.out_of_order), (0, false));
             assert_eq!(r.info.new_publisher, i == 0);
-            // The age is measured against the child's stamp, so it is at least the time since base.
-            assert!(r.info.age >= Duration::from_nanos(now_ns().saturating_sub(base) / 2));
+            // The age is measured against the child's stamp: positive, and no more than the
+            // time from that stamp to now.
+            let since_stamp = Duration::from_nanos(now_ns() - r.value.capture_time_ns);
+            assert!(!r.info.from_future);
+            assert!(r.info.age > Duration::ZERO && r.info.age <= since_stamp);
         }
         assert_eq!(sub.stats().received, 50);
         finish(child);
@@ -121,9 +135,12 @@ fn sequence_time_and_content_survive_the_process_boundary() {
 fn silent_child_turns_stale_and_a_restarted_one_is_picked_up() {
     let world = World::new("xstale");
     let s = &world.settings;
-    let stale_after = Duration::from_millis(300);
+    let stale_after = Duration::from_millis(800);
     {
-        let mut sub = TipSubscriber::<ipc::Service>::new(s, &s.tip_service, stale_after).unwrap();
+        let mut sub = TipSubscriber::<ipc::Service>::new(s, &s.tip_service, stale_after)
+            .unwrap()
+            .acknowledging()
+            .unwrap();
         let base = now_ns();
         let mut first = spawn_publisher(&world, 500, 5, base);
         for i in 500..505 {

@@ -77,6 +77,14 @@ impl World {
     }
 }
 
+impl Drop for World {
+    /// Best effort, also when a test failed before `teardown`: nothing of this world stays in
+    /// /dev/shm (the root directory goes with the `TempDir`).
+    fn drop(&mut self) {
+        let _ = self.settings.remove_domain_segment();
+    }
+}
+
 /// A deterministic valid tip for frame `i`.
 pub fn tip(i: u64, capture_time_ns: u64) -> TrackedTip {
     let f = i as f32;
