@@ -560,6 +560,8 @@ struct IoThread {
     send_cursor: u32,
     /// Highest line certainly received, -1 before the M110 line is.
     confirmed: i64,
+    /// Highest line number ever transmitted since the last M110, -1 before any.
+    max_transmitted: i64,
     /// In-flight transmissions: `Some(line)` numbered, `None` unnumbered (M410).
     in_flight: VecDeque<Option<u32>>,
     rejection_oks: u32,
@@ -600,6 +602,7 @@ impl IoThread {
             next_line: 0,
             send_cursor: 0,
             confirmed: -1,
+            max_transmitted: -1,
             in_flight: VecDeque::new(),
             rejection_oks: 0,
             rewind_target: None,
@@ -736,6 +739,7 @@ impl IoThread {
                 self.next_line = 1;
                 self.send_cursor = 0;
                 self.confirmed = -1;
+                self.max_transmitted = -1;
             }
             Request::QuickStop => self.safe_state(),
             Request::EmergencyStop => {
@@ -750,19 +754,14 @@ impl IoThread {
         }
     }
 
-    /// Forgets stored lines that were never transmitted (their numbers are reused).
+    /// Forgets stored lines that were never transmitted (their numbers are reused). Lines that
+    /// were transmitted at least once are kept even when a rewind is pending: the firmware may
+    /// have accepted them, so their numbers must never carry another command.
     fn drop_untransmitted(&mut self) {
-        let highest_sent = self
-            .in_flight
-            .iter()
-            .flatten()
-            .copied()
-            .map(i64::from)
-            .max()
-            .unwrap_or(-1)
+        let keep_until = self
+            .max_transmitted
             .max(self.confirmed)
-            .max(i64::from(self.send_cursor) - 1);
-        let keep_until = highest_sent.min(i64::from(self.next_line) - 1);
+            .min(i64::from(self.next_line) - 1);
         self.store.retain(|&n, _| i64::from(n) <= keep_until);
         self.next_line = u32::try_from(keep_until + 1).unwrap_or(0);
         self.send_cursor = self.send_cursor.min(self.next_line);
@@ -827,6 +826,7 @@ impl IoThread {
                 return;
             }
             self.in_flight.push_back(Some(n));
+            self.max_transmitted = self.max_transmitted.max(i64::from(n));
             self.stats.lines_written += 1;
             self.send_cursor += 1;
         }

@@ -347,3 +347,53 @@ fn drop_leaves_the_board_in_the_safe_state() {
     assert!(steps[0] < 200 * 1600, "{steps:?}");
     sim.stop();
 }
+
+#[test]
+fn stop_under_faults_keeps_line_numbers_consistent() {
+    let model = RobotModel::study_robot();
+    let mut cfg = SimConfig::from_model(&model);
+    cfg.seed = 5;
+    cfg.faults.corrupt_line_probability = 0.03;
+    cfg.faults.drop_ok_probability = 0.03;
+    let (mut d, sim) = connect(
+        Link::Memory,
+        cfg,
+        &sim_position(200.0, 300.0, 0.0, 0.0),
+        test_config(),
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let home = [200.0, 0.0, 300.0, 0.0];
+    for round in 0..4 {
+        let mut pos = d.commanded_units();
+        for _ in 0..60 {
+            let cmd = random_step(&mut rng, &pos, &home);
+            step_blocking(&mut d, &cmd).unwrap();
+            pos = d.commanded_units();
+        }
+        d.stop().unwrap();
+        let rec = d.sync(Duration::from_secs(20)).expect("sync after stop");
+        let _ = (round, rec);
+        for _ in 0..20 {
+            let cmd = random_step(&mut rng, &pos, &home);
+            step_blocking(&mut d, &cmd).unwrap();
+            pos = d.commanded_units();
+        }
+        // Nothing lost after the stop: firmware == commanded.
+        let rec = d.sync(Duration::from_secs(20)).unwrap();
+        assert_eq!(rec.max_mismatch_steps(), 0, "round {round}");
+    }
+    // Every line number executed once, in order, whatever was dropped by the stops.
+    let lines: Vec<u32> = sim.with(|s| {
+        s.log()
+            .executed
+            .iter()
+            .filter_map(|e| e.line)
+            .filter(|&n| n > 0)
+            .collect()
+    });
+    for (k, n) in lines.iter().enumerate() {
+        assert_eq!(*n as usize, k + 1);
+    }
+    drop(d);
+    sim.stop();
+}
