@@ -1,6 +1,14 @@
-//! `hmmarl sim ...` subcommands.
+//! `hmmarl sim ...` subcommands: replay an action script (`run`) and measure throughput (`bench`).
 
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
 use clap::Subcommand;
+use rod_sim::scenarios;
+use rod_sim::{Action, CArm, DeviceAction, DeviceId, DeviceSet, SimParams, Simulator, TubeNetwork};
+use vessel_tree::VesselTree;
 
 /// Arguments of `hmmarl sim`.
 #[derive(Debug, clap::Args)]
@@ -10,9 +18,234 @@ pub struct Args {
 }
 
 #[derive(Debug, Subcommand)]
-enum Command {}
+enum Command {
+    /// Replay an action script in an anatomy and write the tip/force trace as CSV.
+    Run {
+        /// Vessel tree file (JSON, see assets/vessels/README.md).
+        #[arg(long)]
+        anatomy: PathBuf,
+        /// Action script (CSV: wire_translation_mm_s, wire_rotation_deg_s,
+        /// catheter_translation_mm_s, catheter_rotation_deg_s; one control step per line).
+        #[arg(long)]
+        actions: PathBuf,
+        /// Output trace (CSV).
+        #[arg(long)]
+        out: PathBuf,
+        /// Device preset name (realistic, paper) or a device TOML file.
+        #[arg(long, default_value = "realistic")]
+        devices: String,
+        /// Wall friction coefficient (default: the simulator's 0.1).
+        #[arg(long)]
+        friction: Option<f64>,
+    },
+    /// Control steps per second on the issue's scenarios (one core).
+    Bench {
+        /// Anatomy for scenario (a) (default: assets/vessels/patient-01.json, else the generator's
+        /// patient-01 preset).
+        #[arg(long)]
+        anatomy: Option<PathBuf>,
+        /// Control steps timed per scenario.
+        #[arg(long, default_value_t = 2000)]
+        steps: u64,
+        /// Machine-readable output.
+        #[arg(long)]
+        json: bool,
+    },
+}
 
 /// Runs `hmmarl sim`.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    match args.command {}
+pub fn run(args: Args) -> Result<()> {
+    match args.command {
+        Command::Run {
+            anatomy,
+            actions,
+            out,
+            devices,
+            friction,
+        } => run_script(&anatomy, &actions, &out, &devices, friction),
+        Command::Bench {
+            anatomy,
+            steps,
+            json,
+        } => bench(anatomy.as_deref(), steps, json),
+    }
+}
+
+fn load_devices(spec: &str) -> Result<DeviceSet> {
+    if let Some(set) = DeviceSet::preset(spec) {
+        return Ok(set);
+    }
+    let path = Path::new(spec);
+    if !path.exists() {
+        bail!(
+            "devices `{spec}` is neither a preset ({}) nor an existing file",
+            rod_sim::device::PRESETS.join(", ")
+        );
+    }
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read device file {}", path.display()))?;
+    Ok(DeviceSet::from_toml_str(
+        &text,
+        &path.display().to_string(),
+    )?)
+}
+
+fn load_network(path: &Path) -> Result<TubeNetwork> {
+    let tree = VesselTree::load(path)?;
+    TubeNetwork::from_vessel_tree(&tree)
+        .with_context(|| format!("{}: cannot build the lumen", path.display()))
+}
+
+/// Parses an action script. Lines: four numbers separated by commas; blank lines, `#` comments
+/// and one optional header line (starting with a letter) are skipped.
+fn parse_actions(text: &str, file: &str) -> Result<Vec<Action>> {
+    let mut out = Vec::new();
+    for (i, raw) in text.lines().enumerate() {
+        let line = raw.split('#').next().unwrap_or("").trim();
+        if line.is_empty() {
+            continue;
+        }
+        if out.is_empty() && line.starts_with(|c: char| c.is_ascii_alphabetic()) {
+            continue; // header
+        }
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        if fields.len() != 4 {
+            bail!(
+                "{file}:{}: expected 4 comma-separated numbers (wire mm/s, wire deg/s, catheter mm/s, catheter deg/s), found {} fields",
+                i + 1,
+                fields.len()
+            );
+        }
+        let mut v = [0.0; 4];
+        for (k, f) in fields.iter().enumerate() {
+            v[k] = f
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .with_context(|| {
+                    format!(
+                        "{file}:{}: field {} `{f}` is not a finite number",
+                        i + 1,
+                        k + 1
+                    )
+                })?;
+        }
+        out.push(Action {
+            guidewire: DeviceAction {
+                translation_mm_s: v[0],
+                rotation_deg_s: v[1],
+            },
+            catheter: DeviceAction {
+                translation_mm_s: v[2],
+                rotation_deg_s: v[3],
+            },
+        });
+    }
+    Ok(out)
+}
+
+fn run_script(
+    anatomy: &Path,
+    actions: &Path,
+    out: &Path,
+    devices: &str,
+    friction: Option<f64>,
+) -> Result<()> {
+    let devices = load_devices(devices)?;
+    let text = std::fs::read_to_string(actions)
+        .with_context(|| format!("cannot read action script {}", actions.display()))?;
+    let script = parse_actions(&text, &actions.display().to_string())?;
+    let network = load_network(anatomy)?;
+    let mut params = SimParams::default();
+    if let Some(mu) = friction {
+        if !(mu.is_finite() && mu >= 0.0) {
+            bail!("--friction must be a finite number >= 0, got {mu}");
+        }
+        params.friction_coefficient = mu;
+    }
+    let mut sim = Simulator::new(network, devices, params);
+    let carm = CArm::default();
+    let mut csv = String::from(
+        "step,status,iterations,wire_insertion_mm,catheter_insertion_mm,wire_rotation_deg,catheter_rotation_deg,\
+wire_tip_x_mm,wire_tip_y_mm,wire_tip_z_mm,catheter_tip_x_mm,catheter_tip_y_mm,catheter_tip_z_mm,\
+max_contact_force_n,proximal_force_n,track0_u_mm,track0_v_mm,track1_u_mm,track1_v_mm,track2_u_mm,track2_v_mm\n",
+    );
+    for (k, a) in script.iter().enumerate() {
+        let r = sim.step(a);
+        let w = sim.tip_position(DeviceId::Guidewire);
+        let c = sim.tip_position(DeviceId::Catheter);
+        let t = sim.tracking_points().map(|p| carm.project(p));
+        let _ = writeln!(
+            csv,
+            "{},{:?},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            k + 1,
+            r.status,
+            r.iterations,
+            sim.insertion_mm(DeviceId::Guidewire),
+            sim.insertion_mm(DeviceId::Catheter),
+            sim.rotation_deg(DeviceId::Guidewire),
+            sim.rotation_deg(DeviceId::Catheter),
+            w.x,
+            w.y,
+            w.z,
+            c.x,
+            c.y,
+            c.z,
+            r.max_contact_force_n,
+            r.proximal_force_n,
+            t[0][0],
+            t[0][1],
+            t[1][0],
+            t[1][1],
+            t[2][0],
+            t[2][1]
+        );
+    }
+    std::fs::write(out, csv).with_context(|| format!("cannot write trace {}", out.display()))?;
+    Ok(())
+}
+
+fn bench(anatomy: Option<&Path>, steps: u64, json: bool) -> Result<()> {
+    let network = match anatomy {
+        Some(p) => load_network(p)?,
+        None => {
+            let default = Path::new("assets/vessels/patient-01.json");
+            if default.exists() {
+                load_network(default)?
+            } else {
+                let preset = vessel_tree::generator::find_preset("patient-01")?;
+                let tree = vessel_tree::generator::generate_preset(&preset)?;
+                TubeNetwork::from_vessel_tree(&tree)?
+            }
+        }
+    };
+    let mut a = scenarios::two_devices_to_carotid(
+        network,
+        DeviceSet::preset("realistic").expect("preset"),
+        700.0,
+        "rcca",
+    )
+    .context("scenario (a): no route from the insertion to the rica in this anatomy")?;
+    let nodes_a = a.nodes().len();
+    let ins_a = a.insertion_mm(DeviceId::Guidewire);
+    let t0 = Instant::now();
+    let last_a = scenarios::run_steps(&mut a, steps);
+    let sa = steps as f64 / t0.elapsed().as_secs_f64();
+    let mut b = scenarios::wire_in_curved_tube();
+    let nodes_b = b.nodes().len();
+    let t0 = Instant::now();
+    let last_b = scenarios::run_steps(&mut b, steps);
+    let sb = steps as f64 / t0.elapsed().as_secs_f64();
+    if json {
+        println!(
+            "{{\"a_two_devices_patient01\":{{\"steps_per_s\":{sa:.1},\"nodes\":{nodes_a},\"wire_insertion_mm\":{ins_a:.1},\"last_status\":\"{:?}\"}},\"b_wire_in_curved_tube\":{{\"steps_per_s\":{sb:.1},\"nodes\":{nodes_b},\"last_status\":\"{:?}\"}},\"steps\":{steps}}}",
+            last_a.status, last_b.status
+        );
+    } else {
+        println!(
+            "(a) two devices, {ins_a:.0} mm inserted in patient-01, {nodes_a} nodes: {sa:.0} control steps/s"
+        );
+        println!("(b) single wire, {nodes_b} nodes, curved tube: {sb:.0} control steps/s");
+    }
+    Ok(())
 }

@@ -367,30 +367,67 @@ impl TubeNetwork {
     }
 
     /// Centerline route from the entry to the distal end of `target` (branch name): the entry
-    /// point, then the centerline points down the tree. `None` if the entry's branch is not an
-    /// ancestor of (or equal to) the target.
+    /// point, then centerline points up the tree to the lowest common ancestor of the entry's
+    /// branch and the target (walking branches backwards), then down to the target's last point.
+    /// `None` if the target does not exist.
     pub fn route_to(&self, target: &str) -> Option<Vec<V3>> {
         let t = self.branch_index(target)?;
-        let mut chain = vec![t];
-        let entry_branch = self.entry.hint.branch as usize;
-        while *chain.last()? != entry_branch {
-            let (p, _) = self.branches[*chain.last()?].parent?;
-            chain.push(p as usize);
-        }
-        chain.reverse();
-        let mut out = vec![self.entry.point];
-        let mut start_seg = self.entry.hint.segment as usize + 1;
-        for (k, &b) in chain.iter().enumerate() {
-            let br = &self.branches[b];
-            let end = if k + 1 < chain.len() {
-                self.branches[chain[k + 1]].parent?.1 as usize
-            } else {
-                br.points.len() - 1
-            };
-            for i in start_seg..=end.min(br.points.len() - 1) {
-                out.push(br.points[i]);
+        let e = self.entry.hint.branch as usize;
+        let ancestors = |mut b: usize| {
+            let mut v = vec![b];
+            while let Some((p, _)) = self.branches[b].parent {
+                b = p as usize;
+                v.push(b);
             }
-            start_seg = 0;
+            v
+        };
+        let up = ancestors(e);
+        let down = ancestors(t);
+        let lca_up = up.iter().position(|b| down.contains(b))?;
+        let lca = up[lca_up];
+        let lca_down = down.iter().position(|&b| b == lca)?;
+        let takeoff = |child: usize| self.branches[child].parent.map(|(_, s)| s as usize);
+        let mut out = vec![self.entry.point];
+        let mut cur = self.entry.hint.segment as usize;
+        if e != lca {
+            // Up the entry's branch and its ancestors below the common one, backwards.
+            for k in 0..lca_up {
+                let b = up[k];
+                let from = if k == 0 { cur } else { takeoff(up[k - 1])? };
+                for i in (0..=from).rev() {
+                    out.push(self.branches[b].points[i]);
+                }
+            }
+            cur = takeoff(up[lca_up - 1])?;
+        }
+        let lca_pts = &self.branches[lca].points;
+        if lca_down == 0 {
+            // The target is the common branch: run to its distal end.
+            for p in &lca_pts[(cur + 1).min(lca_pts.len())..] {
+                out.push(*p);
+            }
+            return Some(out);
+        }
+        let ps = takeoff(down[lca_down - 1])?;
+        if ps > cur {
+            for p in &lca_pts[cur + 1..=ps] {
+                out.push(*p);
+            }
+        } else if ps < cur {
+            for i in ((ps + 1)..=cur).rev() {
+                out.push(lca_pts[i]);
+            }
+        }
+        for k in (0..lca_down).rev() {
+            let pts = &self.branches[down[k]].points;
+            let end = if k > 0 {
+                takeoff(down[k - 1])?
+            } else {
+                pts.len() - 1
+            };
+            for p in &pts[..=end] {
+                out.push(*p);
+            }
         }
         Some(out)
     }

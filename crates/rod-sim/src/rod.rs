@@ -513,13 +513,13 @@ impl RodSolver {
             self.update_walls(p, lumen, x, hints);
             self.update_targets(p, x);
             self.assemble(p, x);
-            // Factorise, shifting the diagonal if rounding made it indefinite.
-            let base = self.hessian.clone();
-            let mut shift = 1e-10 * base.max_diagonal().max(1e-12);
+            // Factorise, shifting the diagonal if rounding made it indefinite (re-assembling, which
+            // is rare, instead of keeping a copy every iteration).
+            let mut shift = 1e-10 * self.hessian.max_diagonal().max(1e-12);
             let mut ok = self.hessian.cholesky_in_place().is_ok();
             let mut tries = 0;
             while !ok && tries < 6 {
-                self.hessian = base.clone();
+                self.assemble(p, x);
                 self.hessian.add_diagonal(shift);
                 ok = self.hessian.cholesky_in_place().is_ok();
                 shift *= 100.0;

@@ -44,8 +44,9 @@ pub fn wire_in_curved_tube() -> Simulator<CurvedTube> {
     sim
 }
 
-/// Scenario (a): both devices inserted along the femoral-to-RCCA route of `network` (wire
-/// `wire_mm`, catheter 20 mm behind it). `None` if the route does not exist.
+/// Scenario (a): both devices inserted along the route from the entry to `target_branch` of
+/// `network` (wire `wire_mm`, catheter 20 mm behind it; clipped 5 mm short of the route's end).
+/// `None` if the route does not exist.
 pub fn two_devices_to_carotid(
     network: TubeNetwork,
     devices: DeviceSet,

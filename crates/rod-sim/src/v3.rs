@@ -159,20 +159,15 @@ pub fn rotate_about(v: V3, axis: V3, angle: f64) -> V3 {
 
 /// Parallel-transports `v` from the unit tangent `t0` to the unit tangent `t1`: the minimal
 /// rotation taking `t0` onto `t1`, applied to `v`. This is the discrete Bishop (twist-free)
-/// frame update used for rigid torque transmission.
+/// frame update used for rigid torque transmission. Written without trigonometry:
+/// `R v = c v + b x v + b (b . v) / (1 + c)` with `b = t0 x t1`, `c = t0 . t1`.
 pub fn parallel_transport(v: V3, t0: V3, t1: V3) -> V3 {
-    let axis = t0.cross(t1);
-    let s = axis.norm();
+    let b = t0.cross(t1);
     let c = t0.dot(t1);
-    if s < 1e-12 {
-        if c > 0.0 {
-            return v;
-        }
-        // Antiparallel tangents: rotate by pi about any axis perpendicular to t0.
+    if c <= -1.0 + 1e-12 {
+        // Antiparallel tangents: rotate by pi about an axis perpendicular to t0.
         let ax = t0.any_perpendicular();
         return rotate_about(v, ax, std::f64::consts::PI);
     }
-    let ax = axis * (1.0 / s);
-    let angle = s.atan2(c);
-    rotate_about(v, ax, angle)
+    v * c + b.cross(v) + b * (b.dot(v) / (1.0 + c))
 }

@@ -266,3 +266,28 @@ fn seg_dist(p: V3, a: V3, b: V3) -> f64 {
     let t = ((p - a).dot(e) / e.norm2()).clamp(0.0, 1.0);
     (p - (a + e * t)).norm()
 }
+
+#[test]
+fn route_from_the_femoral_leaf_climbs_to_the_arch_and_descends_into_the_rcca() {
+    let tree = vessel_tree::VesselTree::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/vessels/patient-01.json"
+    ))
+    .unwrap();
+    let net = TubeNetwork::from_vessel_tree(&tree).unwrap();
+    let route = net.route_to("rcca").unwrap();
+    let len: f64 = route.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+    // Domain notes: insertion to carotid roughly 700-800 mm.
+    assert!((600.0..900.0).contains(&len), "route length {len} mm");
+    // Consecutive points are close (no jumps across the tree) and all inside the lumen.
+    for w in route.windows(2) {
+        assert!(
+            (w[1] - w[0]).norm() < 15.0,
+            "jump of {} mm",
+            (w[1] - w[0]).norm()
+        );
+    }
+    for p in &route {
+        assert!(net.global_clearance(*p) > -0.5);
+    }
+}
