@@ -309,7 +309,7 @@ struct Episode {
     last_tracked: [[f64; 2]; 3],
     /// The 3-D truth node of the tip, followed with continuity.
     truth: NodeId,
-    scratch: (Vec<(NodeId, f64)>, Vec<(NodeId, NodeId, f64)>),
+    scratch: Scratch,
 }
 
 /// The navigation environment of one anatomy.
@@ -803,6 +803,9 @@ fn make_start_state(
     Ok(s)
 }
 
+/// Reusable buffers of `TreeGraph::within` (candidates, walk stack).
+type Scratch = (Vec<(NodeId, f64)>, Vec<(NodeId, NodeId, f64)>);
+
 /// The node nearest the 3-D tip among those within 30 mm along the tree of the previous truth
 /// node (a device moves along the vessels; near a bifurcation the Euclidean-nearest node can be
 /// in the other branch); the whole tree if the best local one is farther than its lumen radius
@@ -811,7 +814,7 @@ fn follow_truth(
     g: &TreeGraph,
     previous: NodeId,
     tip: &Point3<f64>,
-    scratch: &mut (Vec<(NodeId, f64)>, Vec<(NodeId, NodeId, f64)>),
+    scratch: &mut Scratch,
 ) -> NodeId {
     g.within(previous, 30.0, &mut scratch.0, &mut scratch.1);
     let best = scratch
