@@ -307,7 +307,7 @@ pub fn encode(metadata: &BTreeMap<String, String>, tensors: &[TensorData]) -> Ve
         offset = end;
     }
     let mut header = serde_json::Value::Object(header).to_string().into_bytes();
-    while header.len() % 8 != 0 {
+    while !header.len().is_multiple_of(8) {
         header.push(b' ');
     }
     let mut out = Vec::with_capacity(8 + header.len() + offset);

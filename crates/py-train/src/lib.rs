@@ -97,6 +97,9 @@ fn act_error(err: ActError) -> PyErr {
     PyValueError::new_err(err.to_string())
 }
 
+/// `(h, c)` as two arrays.
+type StatePair<'py, A> = (Bound<'py, A>, Bound<'py, A>);
+
 /// Copies a possibly non-contiguous 1-D array into a vector.
 fn to_vec1(array: &PyArrayLike1<'_, f32, AllowTypeChange>) -> Vec<f32> {
     match array.as_slice() {
@@ -296,10 +299,7 @@ impl Policy {
     }
 
     /// The single-agent hidden state `(h, c)` as float32 copies (a snapshot).
-    fn get_state<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
+    fn get_state<'py>(&self, py: Python<'py>) -> StatePair<'py, PyArray1<f32>> {
         (
             PyArray1::from_slice(py, self.state.h()),
             PyArray1::from_slice(py, self.state.c()),
@@ -317,10 +317,7 @@ impl Policy {
     }
 
     /// The batch hidden states as two float32 arrays `[batch_size, hidden]` (a snapshot).
-    fn get_batch_state<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<f32>>)> {
+    fn get_batch_state<'py>(&self, py: Python<'py>) -> PyResult<StatePair<'py, PyArray2<f32>>> {
         let (rows, hidden) = (self.batch.len(), self.hidden_size());
         let h: Vec<f32> = self
             .batch

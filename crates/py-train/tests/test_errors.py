@@ -89,8 +89,7 @@ def test_tensor_errors(good):
 
 def test_nan_weight(export):
     actor = make_actor(dict(obs_size=3, action_size=1, mlp_layers=[4]), seed=2)
-    with np.errstate(all="ignore"):
-        actor.mlp[0].weight.data[1, 2] = float("nan")
+    actor.mlp[0].weight.data[1, 2] = float("nan")
     with pytest.raises(hmmarl.PolicyValueError, match=r"`mlp.0.weight` holds a non-finite value \(NaN\) at flat index 5"):
         hmmarl.Policy.load(export(actor))
 
