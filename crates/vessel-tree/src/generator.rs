@@ -476,7 +476,7 @@ fn normal(rng: &mut ChaCha8Rng) -> f64 {
 }
 
 fn scaled(rng: &mut ChaCha8Rng, scale: f64, start: f64, end: f64) -> (f64, f64) {
-    let f = scale * rng.random_range(0.95..1.05);
+    let f = scale * rng.random_range(0.97..1.03);
     (start * f, end * f)
 }
 
@@ -492,7 +492,7 @@ impl Shape {
         let right_target = params.right_tortuosity.unwrap_or(right_draw);
         let left_target = params.left_tortuosity.unwrap_or(left_draw);
 
-        let radius_scale = rng.random_range(0.93..1.07);
+        let radius_scale = rng.random_range(0.95..1.05);
         // Arch: half-ellipse in a vertical plane; Type II / III are elongated.
         let elongation = match params.arch_type {
             ArchType::TypeI => 1.0,
@@ -563,7 +563,7 @@ impl Shape {
         let iliac_left_ctrl = iliac(1.0);
 
         let aorta_radii = [
-            scaled(rng, radius_scale, 14.5, 14.0),
+            scaled(rng, radius_scale, 14.2, 13.9),
             scaled(rng, radius_scale, 14.0, 12.2),
             scaled(rng, radius_scale, 12.0, 10.6),
             scaled(rng, radius_scale, 10.2, 8.8),
@@ -942,7 +942,7 @@ fn draw_carotid(
         ica_mid,
         eca_ctrl_offsets,
         cca_radius: scaled(rng, radius_scale, 3.8, 3.4),
-        ica_radius: scaled(rng, radius_scale, 2.75, 2.35),
+        ica_radius: scaled(rng, radius_scale, 2.55, 2.35),
         eca_radius: scaled(rng, radius_scale, 2.15, 1.8),
         cca_coil: Coil::draw(rng, (50.0, 70.0)),
         ica_coil: Coil::draw(rng, (30.0, 42.0)),
