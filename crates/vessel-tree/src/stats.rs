@@ -254,6 +254,15 @@ impl TreeStats {
     }
 }
 
+/// A sub-task: name, start and target labels, start and target locations.
+type Task<'a> = (
+    &'a str,
+    &'a str,
+    &'a str,
+    Option<TreeLocation>,
+    Option<TreeLocation>,
+);
+
 /// Computes the statistics of one tree.
 pub fn tree_stats(tree: &VesselTree) -> TreeStats {
     let branches = tree.branches();
@@ -285,7 +294,7 @@ pub fn tree_stats(tree: &VesselTree) -> TreeStats {
         })
     };
     let insertion = tree.locate(&tree.insertion().point_mm);
-    let tasks: [(&str, &str, &str, Option<TreeLocation>, Option<TreeLocation>); 7] = [
+    let tasks: [Task; 7] = [
         (
             "A1",
             regions::INSERTION,

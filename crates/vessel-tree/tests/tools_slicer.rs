@@ -6,7 +6,10 @@ use vessel_tree::slicer::{self, SlicerError};
 
 /// A markups curve file as VMTK Extract Centerline writes it (trimmed to the fields we read plus
 /// a few we ignore).
-fn markups(system: &str, curves: &[(&str, Vec<[f64; 3]>, Vec<f64>)]) -> String {
+/// A named curve: name, points, radii.
+type NamedCurve<'a> = (&'a str, Vec<[f64; 3]>, Vec<f64>);
+
+fn markups(system: &str, curves: &[NamedCurve]) -> String {
     let mut s = String::from(
         "{\"@schema\": \"https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/Resources/Schema/markups-schema-v1.0.0.json#\",\n \"markups\": [",
     );
