@@ -223,7 +223,7 @@ fn bench(anatomy: Option<&Path>, steps: u64, json: bool) -> Result<()> {
         network,
         DeviceSet::preset("realistic").expect("preset"),
         700.0,
-        "rcca",
+        "rica",
     )
     .context("scenario (a): no route from the insertion to the rica in this anatomy")?;
     let nodes_a = a.nodes().len();

@@ -22,7 +22,7 @@ fn benches(c: &mut Criterion) {
         patient01(),
         DeviceSet::preset("realistic").unwrap(),
         700.0,
-        "rcca",
+        "rica",
     )
     .expect("route");
     let mut k = 0u64;
