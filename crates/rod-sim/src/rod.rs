@@ -62,7 +62,7 @@ impl Default for SolverParams {
     fn default() -> Self {
         SolverParams {
             max_iterations: 12,
-            tolerance_mm: 1e-3,
+            tolerance_mm: 1e-2,
             barrier_stiffness_n_per_mm2: 2.0,
             barrier_distance_mm: 0.1,
             axial_stiffness_n: 2000.0,
