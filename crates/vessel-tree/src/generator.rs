@@ -222,8 +222,18 @@ pub fn find_preset(name: &str) -> Result<Preset, GeneratorError> {
 /// Generates and validates one anatomy.
 pub fn generate(params: &GeneratorParams) -> Result<VesselTree, GeneratorError> {
     let shape = Shape::draw(params)?;
-    let k_right = solve_amplitude(&shape, Side::Right, shape.right_target)?;
-    let k_left = solve_amplitude(&shape, Side::Left, shape.left_target)?;
+    let k_right = solve_amplitude(
+        &shape,
+        Side::Right,
+        shape.right_target,
+        params.right_tortuosity.is_some(),
+    )?;
+    let k_left = solve_amplitude(
+        &shape,
+        Side::Left,
+        shape.left_target,
+        params.left_tortuosity.is_some(),
+    )?;
     let branches = shape.build(k_right, k_left);
     let insertion = default_insertion(&branches)?;
     let regions = standard_regions(&branches)?;
@@ -343,8 +353,15 @@ fn find_branch<'a>(
         })
 }
 
-/// Bisection on the tortuosity amplitude of one side.
-fn solve_amplitude(shape: &Shape, side: Side, target: f64) -> Result<f64, GeneratorError> {
+/// Bisection on the tortuosity amplitude of one side. A drawn (not `given`) target below what the
+/// base geometry already has (elongated Type II/III arches and bovine routes are more tortuous
+/// to begin with) is raised to just above that minimum instead of failing.
+fn solve_amplitude(
+    shape: &Shape,
+    side: Side,
+    target: f64,
+    given: bool,
+) -> Result<f64, GeneratorError> {
     let label = match side {
         Side::Right => "right",
         Side::Left => "left",
@@ -364,6 +381,11 @@ fn solve_amplitude(shape: &Shape, side: Side, target: f64) -> Result<f64, Genera
     };
     let min = tort(0.0);
     let max = tort(MAX_AMPLITUDE_MM);
+    let target = if given {
+        target
+    } else {
+        target.clamp(min + 0.002, max)
+    };
     if !(target >= min && target <= max) {
         return Err(GeneratorError::TortuosityOutOfRange {
             side: label,
@@ -974,8 +996,14 @@ fn bct_ctrl(
 ) -> Vec<Point3<f64>> {
     let (p, _) = point_and_tangent(arch, cum, s);
     let dir = bct_direction(arch, cum, center, s);
-    let p1 = p + dir * 18.0;
-    vec![p, p1, p1 + (end - p1) * 0.5, end]
+    // Leave the arch along `dir` for about one arch radius, then turn gradually (along the
+    // bisector of the initial and final directions) so the bend radius stays well above the
+    // BCT's own radius even when a Type II/III take-off points sideways.
+    let p1 = p + dir * 14.0;
+    let to_end = end - p1;
+    let bisector = (dir + to_end.normalize()).normalize();
+    let p2 = p1 + bisector * (0.45 * to_end.norm());
+    vec![p, p1, p2, end]
 }
 
 /// Dense samples of the arch half-ellipse from the ascending top (phi = -90 deg) over the apex to

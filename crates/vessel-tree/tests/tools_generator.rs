@@ -38,6 +38,7 @@ fn every_arch_type_and_bovine_validates_and_classifies() {
             let tree = generator::generate(&params)
                 .unwrap_or_else(|e| panic!("{arch:?} bovine={bovine}: {e}"));
             assert_eq!(stats::classify_arch(tree.branches()), Some(arch));
+            assert_bends_wider_than_lumen(&tree);
             let lcca = &tree.branches()[tree.branch_id(names::LCCA).unwrap()];
             let expected_parent = if bovine {
                 names::BCT
@@ -48,6 +49,28 @@ fn every_arch_type_and_bovine_validates_and_classifies() {
             // Round trip through JSON gives the same tree.
             let back = VesselTree::from_json_str(&tree.to_json_string(), "mem").unwrap();
             assert_eq!(back, tree);
+        }
+    }
+}
+
+/// Every bend (circumradius of points i-2, i, i+2) is wider than the lumen radius there, so no
+/// tube folds into itself on the inner side of a bend.
+fn assert_bends_wider_than_lumen(tree: &VesselTree) {
+    for b in tree.branches() {
+        let p = &b.points_mm;
+        for i in 2..p.len().saturating_sub(2) {
+            let (a, m, c) = (p[i - 2], p[i], p[i + 2]);
+            let area2 = (m - a).cross(&(c - m)).norm();
+            if area2 < 1e-9 {
+                continue;
+            }
+            let bend = (m - a).norm() * (c - m).norm() * (c - a).norm() / (2.0 * area2);
+            assert!(
+                bend > b.radii_mm[i],
+                "{}: {} point {i}: bend radius {bend:.2} mm",
+                tree.name(),
+                b.name
+            );
         }
     }
 }
@@ -208,6 +231,7 @@ fn shipped_patients_match_the_study() {
     for i in 1..=10 {
         let path = assets().join(format!("patient-{i:02}.json"));
         let tree = VesselTree::load(&path).unwrap();
+        assert_bends_wider_than_lumen(&tree);
         let s = stats::tree_stats(&tree);
         assert_eq!(s.arch_type, s.arch_type_measured, "{}", path.display());
         right.push(s.right_tortuosity.unwrap());
