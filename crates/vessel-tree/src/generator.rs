@@ -37,7 +37,8 @@
 //! small amplitudes give gentle S-curves, large ones coils and kinks. The amplitude is solved by
 //! bisection so that the side's tortuosity (defined in [`crate::stats::side_tortuosity`]) hits a
 //! target; the target is either given or drawn from the study's distribution (right 1.19 +- 0.07,
-//! left 1.14 +- 0.05).
+//! left 1.14 +- 0.05; a drawn target below the unperturbed route's own tortuosity is raised to just
+//! above it, a given one is an error).
 //!
 //! # Determinism
 //!
