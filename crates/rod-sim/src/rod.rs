@@ -486,6 +486,32 @@ impl RodSolver {
         }
     }
 
+    /// Wall force per node, N, at the iterate `x` on the wall cylinders the last iteration of
+    /// [`RodSolver::solve`] used (the barrier's pull that the solver balanced), 0 where the node
+    /// is farther than the barrier distance from its wall or the node is fixed. Evaluating the
+    /// barrier on a fresh lumen query instead is wrong: a node that the solver kept just inside
+    /// its (relaxed, lagged) cylinder can lie on or slightly beyond the freshly queried wall, and
+    /// the barrier gradient there is unbounded (`kappa g0^2 / g`, 2e7 N at a 1e-9 mm gap).
+    pub fn wall_forces(&self, p: &RodProblem, x: &[V3], out: &mut [f64]) {
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = 0.0;
+            if i < p.fixed || i >= x.len() || i >= self.walls.len() {
+                continue;
+            }
+            let w = &self.walls[i];
+            if !w.finite {
+                continue;
+            }
+            let mut r = x[i] - w.center;
+            r -= w.tangent * w.tangent.dot(r);
+            let g = w.allowed - r.norm();
+            let db = barrier(p.params, g).1;
+            if db.is_finite() {
+                *o = -db;
+            }
+        }
+    }
+
     /// Minimises the energy from the initial iterate `x` (fixed nodes already in place).
     /// `hints` are the lumen hints per node, updated in place. Never produces non-finite
     /// positions: on failure `x` is returned at its last finite iterate.

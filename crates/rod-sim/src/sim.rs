@@ -13,7 +13,7 @@
 use crate::device::{DeviceId, DeviceSet};
 use crate::lumen::{Entry, Lumen, LumenHint};
 use crate::rod::{
-    MIN_ALLOWANCE_MM, RodProblem, RodSolver, SolveStatus, SolverParams, barrier, stretch_stiffness,
+    MIN_ALLOWANCE_MM, RodProblem, RodSolver, SolveStatus, SolverParams, stretch_stiffness,
 };
 use crate::v3::V3;
 use serde::{Deserialize, Serialize};
@@ -607,6 +607,9 @@ impl<L: Lumen> Simulator<L> {
             w.x.copy_from_slice(&guess_backup);
             info.status = SolveStatus::Recovered;
         }
+        // Wall force per node: the barrier's pull on the cylinders the solver balanced it on.
+        let mut wall = vec![0.0; n];
+        w.solver.wall_forces(&problem, &w.x, &mut wall);
         // Final contact evaluation and containment guarantee.
         let mut forces = vec![0.0; m];
         let mut max_force = 0.0f64;
@@ -627,10 +630,7 @@ impl<L: Lumen> Simulator<L> {
                 info.status = SolveStatus::Recovered;
                 pen = (w.x[i] - hit.center).norm() - allowed;
             }
-            // Wall force: the barrier's pull at this gap (what the solver balanced).
-            let mut rr = w.x[i] - hit.center;
-            rr -= hit.tangent * hit.tangent.dot(rr);
-            let f = -barrier(&p.solver, (allowed - rr.norm()).max(1e-9)).1;
+            let f = wall[i];
             forces[i - 1] = f;
             max_force = max_force.max(f);
             max_pen = max_pen.max(pen.max(0.0));
