@@ -246,9 +246,10 @@ pub enum TreeError {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum FileErrorKind {
-    /// The file could not be read or written.
+    /// The file could not be read or written. (Not a `#[source]`: the message already carries
+    /// it, and a chained report would print it twice.)
     #[error("{0}")]
-    Io(#[from] std::io::Error),
+    Io(std::io::Error),
     /// The text is not valid JSON, or does not match the schema (unknown or missing field,
     /// wrong type). `line`/`column` are 1-based as reported by serde_json (0 if unknown).
     #[error("line {line} column {column}: {message}")]
@@ -295,9 +296,14 @@ pub enum FileErrorKind {
 pub struct FileError {
     /// The path or name of the source, as given by the caller.
     pub source_name: String,
-    /// What was wrong.
-    #[source]
+    /// What was wrong (part of the message, so deliberately not reported as a `source` too).
     pub kind: FileErrorKind,
+}
+
+impl From<std::io::Error> for FileErrorKind {
+    fn from(err: std::io::Error) -> Self {
+        FileErrorKind::Io(err)
+    }
 }
 
 impl FileError {
