@@ -24,7 +24,8 @@ import common as C
 FACETS = 12
 # MuJoCo's soft constraints hold a force F with an error ~ F (1 - d) / d * timeconst^2 / mass;
 # the wire's vertices weigh 8 mg, so the edge (inextensibility) constraints need d close to 1
-# and a short time constant, or the wire shortens by centimetres under the push.
+# and a short time constant (never below 2 dt, MuJoCo's stability rule), or the wire shortens by
+# centimetres under the push.
 EDGE_SOLREF_TIMECONST_S = 0.002
 EDGE_SOLIMP = "0.9999 0.9999 0.001"
 BEND_SEGMENTS = 30
@@ -98,7 +99,7 @@ def model_xml(dt, solref_timeconst, solimp):
     {_tube_walls_xml()}
     <flexcomp name="wire" type="direct" dim="1" radius="{C.RADIUS_M}"
               point="{points}" element="{elements}" mass="{mass_total}">
-        <edge equality="true" solref="{EDGE_SOLREF_TIMECONST_S} 1" solimp="{EDGE_SOLIMP}"/>
+        <edge equality="true" solref="{max(EDGE_SOLREF_TIMECONST_S, 2.0 * dt)} 1" solimp="{EDGE_SOLIMP}"/>
         <elasticity young="{C.YOUNGS_PA}" poisson="{C.POISSON}" damping="0"/>
         <contact condim="3" friction="{C.FRICTION} 0.005 0.0001" selfcollide="none"
                  contype="1" conaffinity="0" solref="{solref_timeconst} 1"

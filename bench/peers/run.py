@@ -16,7 +16,9 @@ import json
 import os
 import platform
 import subprocess
+import shutil
 import sys
+import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -26,7 +28,18 @@ sys.path.insert(0, HERE)
 import common as C  # noqa: E402
 
 
-def run_ours(steps, repeat):
+def export_tree(rev):
+    """A pristine copy of the repository at `rev` (git archive), so that uncommitted edits of the
+    working tree do not enter the measurement."""
+    dst = tempfile.mkdtemp(prefix="hmmarl-peers-")
+    archive = subprocess.run(["git", "archive", "--format=tar", rev], cwd=ROOT, check=True, capture_output=True)
+    # -m: fresh mtimes, or cargo would take the working tree's artifacts in the same target
+    # directory as up to date (workspace members are fingerprinted relative to the root).
+    subprocess.run(["tar", "-x", "-m", "-C", dst], input=archive.stdout, check=True)
+    return dst
+
+
+def run_ours(steps, repeat, tree):
     cmd = [
         "cargo",
         "run",
@@ -42,7 +55,7 @@ def run_ours(steps, repeat):
         "--repeat",
         str(repeat),
     ]
-    out = subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
+    out = subprocess.run(cmd, cwd=tree, check=True, capture_output=True, text=True)
     return json.loads(out.stdout)
 
 
@@ -71,13 +84,23 @@ def main():
     ap.add_argument(
         "--pe-mass-scale",
         type=float,
-        default=0.0,
-        help="also run PyElastica with density x S and dt x sqrt(S) (mass scaling, quasi-static trick)",
+        default=100.0,
+        help="also run PyElastica with density x S, dt x sqrt(S), damping / sqrt(S) (mass scaling,\n"
+        "the usual quasi-static trick: same modal damping ratios, slower dynamics); 0: skip",
     )
-    ap.add_argument("--mj-dt", type=float, default=1e-3, help="MuJoCo time step, s")
-    ap.add_argument("--mj-solref", type=float, default=0.002, help="MuJoCo contact solref time constant, s")
+    ap.add_argument(
+        "--mj-dt",
+        default="1e-3,4e-3",
+        help="MuJoCo time steps, s, comma-separated (contact solref time constant = 2 dt)",
+    )
     ap.add_argument("--skip-pyelastica", action="store_true")
     ap.add_argument("--skip-mujoco", action="store_true")
+    ap.add_argument(
+        "--rod-sim-at",
+        default=None,
+        metavar="REV",
+        help="build rod-sim from `git archive REV` instead of the working tree (e.g. HEAD)",
+    )
     ap.add_argument("--out", default=os.path.join(HERE, "results.json"))
     args = ap.parse_args()
     pe_steps = args.pyelastica_steps or args.steps
@@ -101,15 +124,25 @@ def main():
     results["versions"]["rustc"] = subprocess.run(
         ["rustc", "--version"], capture_output=True, text=True
     ).stdout.strip()
+    git = lambda *a: subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    results["versions"]["git_head"] = git("rev-parse", "--short", "HEAD")
+    # rod-sim's sources may carry uncommitted edits (the figures are of the tree that was built).
+    results["versions"]["rod_sim_uncommitted"] = git("status", "--short", "--", "crates/rod-sim")
 
     # --- ours (builds first; the build is not timed) -------------------------------------
     print("building and running rod-sim (release) ...", flush=True)
+    tree = export_tree(args.rod_sim_at) if args.rod_sim_at else ROOT
+    results["versions"]["rod_sim_tree"] = f"git archive {args.rod_sim_at}" if args.rod_sim_at else "working tree"
     ours = {}
-    for n in sorted({args.steps, pe_steps}):
-        l0 = load()
-        r = run_ours(n, args.repeat)
-        r["load_before"] = l0
-        ours[n] = r
+    try:
+        for n in sorted({args.steps, pe_steps}):
+            l0 = load()
+            r = run_ours(n, args.repeat, tree)
+            r["load_before"] = l0
+            ours[n] = r
+    finally:
+        if tree != ROOT:
+            shutil.rmtree(tree, ignore_errors=True)
     main_ours = ours[args.steps]
     results["runs"].append(
         {
@@ -137,9 +170,10 @@ def main():
         for scale, dt in variants:
             print(f"running PyElastica ({pe_steps} steps, dt {dt:.3g} s, density x {scale:g}) ...", flush=True)
             density = C.DENSITY_KG_M3 * scale
-            P.warm_up(start, dt, args.damping, density)
+            damping = args.damping / scale**0.5
+            P.warm_up(start, dt, damping, density)
             l0 = load()
-            r = P.run(start, pe_steps, dt, args.damping, density)
+            r = P.run(start, pe_steps, dt, damping, density)
             r["load_before"] = l0
             r["mass_scale"] = scale
             r["shape_vs_rod_sim"] = C.shape_difference(ours[pe_steps]["nodes"], r["nodes"])
@@ -151,14 +185,16 @@ def main():
     if not args.skip_mujoco:
         import mujoco_peer as M
 
-        print(f"running MuJoCo ({args.steps} steps, dt {args.mj_dt:.3g} s) ...", flush=True)
         solimp = (0.99, 0.999, 0.0001)
-        M.run(start, 1, args.mj_dt, args.damping, args.mj_solref, solimp)  # warm-up
-        l0 = load()
-        r = M.run(start, args.steps, args.mj_dt, args.damping, args.mj_solref, solimp)
-        r["load_before"] = l0
-        r["shape_vs_rod_sim"] = C.shape_difference(main_ours["nodes"], r["nodes"])
-        results["runs"].append(r)
+        for dt in (float(x) for x in args.mj_dt.split(",")):
+            print(f"running MuJoCo ({args.steps} steps, dt {dt:.3g} s) ...", flush=True)
+            M.run(start, 1, dt, args.damping, 2.0 * dt, solimp)  # warm-up
+            l0 = load()
+            r = M.run(start, args.steps, dt, args.damping, 2.0 * dt, solimp)
+            r["load_before"] = l0
+            r["shape_vs_rod_sim"] = C.shape_difference(main_ours["nodes"], r["nodes"])
+            r["engine"] = f"MuJoCo (dt {dt * 1e3:g} ms)"
+            results["runs"].append(r)
 
     results["load_after"] = load()
     results["finished_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
