@@ -107,26 +107,38 @@ impl BandedMatrix {
     }
 
     /// Factorises in place into its Cholesky factor `L` (A = L L^T), keeping the band layout.
+    ///
+    /// Row `i` of the band holds `L[i][i - w ..= i]` contiguously, so every inner product
+    /// `sum_k L[i][k] L[j][k]` is a dot product of two contiguous slices, accumulated in
+    /// ascending `k` (the same order, hence the same bits, as the textbook triple loop).
     pub fn cholesky_in_place(&mut self) -> Result<(), NotPositiveDefinite> {
         let (n, w) = (self.n, self.w);
+        let stride = w + 1;
         for i in 0..n {
             let j0 = i.saturating_sub(w);
+            let (before, rest) = self.data.split_at_mut(i * stride);
+            let row_i = &mut rest[..stride];
             for j in j0..=i {
-                let mut sum = self.data[self.idx(i, j)];
-                let k0 = j0.max(j.saturating_sub(w));
-                for k in k0..j {
-                    sum -= self.data[self.idx(i, k)] * self.data[self.idx(j, k)];
-                }
-                if i == j {
+                // k runs over j0.max(j - w) .. j; with j >= j0 >= i - w that is j0 .. j.
+                let len = j - j0;
+                // Row i entry (i, k) sits at k + w - i; row j entry (j, k) at k + w - j.
+                let oi = j0 + w - i;
+                let mut sum = row_i[j + w - i];
+                if j == i {
+                    for v in &row_i[oi..oi + len] {
+                        sum -= v * v;
+                    }
                     if sum.is_nan() || sum <= 0.0 || !sum.is_finite() {
                         return Err(NotPositiveDefinite { row: i });
                     }
-                    let k = self.idx(i, i);
-                    self.data[k] = sum.sqrt();
+                    row_i[w] = sum.sqrt();
                 } else {
-                    let d = self.data[self.idx(j, j)];
-                    let k = self.idx(i, j);
-                    self.data[k] = sum / d;
+                    let row_j = &before[j * stride..(j + 1) * stride];
+                    let oj = j0 + w - j;
+                    for (a, b) in row_i[oi..oi + len].iter().zip(&row_j[oj..oj + len]) {
+                        sum -= a * b;
+                    }
+                    row_i[j + w - i] = sum / row_j[w];
                 }
             }
         }
@@ -136,20 +148,23 @@ impl BandedMatrix {
     /// Solves `L L^T x = b` in place (`b` becomes `x`) with a factor from [`Self::cholesky_in_place`].
     pub fn cholesky_solve(&self, b: &mut [f64]) {
         let (n, w) = (self.n, self.w);
+        let stride = w + 1;
         for i in 0..n {
+            let k0 = i.saturating_sub(w);
+            let row = &self.data[i * stride..(i + 1) * stride];
             let mut sum = b[i];
-            for k in i.saturating_sub(w)..i {
-                sum -= self.data[self.idx(i, k)] * b[k];
+            for (l, x) in row[k0 + w - i..w].iter().zip(&b[k0..i]) {
+                sum -= l * x;
             }
-            b[i] = sum / self.data[self.idx(i, i)];
+            b[i] = sum / row[w];
         }
         for i in (0..n).rev() {
             let mut sum = b[i];
             let k1 = (i + w).min(n - 1);
             for k in (i + 1)..=k1 {
-                sum -= self.data[self.idx(k, i)] * b[k];
+                sum -= self.data[k * stride + i + w - k] * b[k];
             }
-            b[i] = sum / self.data[self.idx(i, i)];
+            b[i] = sum / self.data[i * stride + w];
         }
     }
 }

@@ -251,6 +251,38 @@ pub struct TubeNetwork {
     entry: Entry,
     /// Leaf branches: their last point is a closed end.
     is_leaf: Vec<bool>,
+    /// Per branch, per segment: the static data every query needs (computed once).
+    segments: Vec<Vec<Segment>>,
+}
+
+/// Static data of one centerline segment: start, edge, squared length, unit tangent, end radii
+/// and whether the start or end is a closed end of the tree.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Segment {
+    a: V3,
+    e: V3,
+    len2: f64,
+    tangent: V3,
+    r0: f64,
+    r1: f64,
+    closed_start: bool,
+    closed_end: bool,
+}
+
+impl Segment {
+    /// Clamped and raw parameters of the closest point, the closest point and the clearance.
+    #[inline]
+    fn closest(&self, p: V3) -> (f64, f64, V3, f64, f64) {
+        let raw = if self.len2 > 0.0 {
+            (p - self.a).dot(self.e) / self.len2
+        } else {
+            0.0
+        };
+        let t = raw.clamp(0.0, 1.0);
+        let c = self.a + self.e * t;
+        let r = self.r0 + (self.r1 - self.r0) * t;
+        (raw, t, c, r, r - (p - c).norm())
+    }
 }
 
 /// Half width of the local search window, segments.
@@ -328,7 +360,29 @@ impl TubeNetwork {
                 children[p as usize].push((i as u32, seg));
             }
         }
-        let is_leaf = children.iter().map(|c| c.is_empty()).collect();
+        let is_leaf: Vec<bool> = children.iter().map(|c| c.is_empty()).collect();
+        let segments = out
+            .iter()
+            .enumerate()
+            .map(|(b, br)| {
+                (0..br.points.len() - 1)
+                    .map(|s| {
+                        let a = br.points[s];
+                        let e = br.points[s + 1] - a;
+                        Segment {
+                            a,
+                            e,
+                            len2: e.norm2(),
+                            tangent: e.normalized_or(V3::new(0.0, 0.0, 1.0)),
+                            r0: br.radii[s],
+                            r1: br.radii[s + 1],
+                            closed_start: s == 0 && br.parent.is_none(),
+                            closed_end: s + 2 == br.points.len() && is_leaf[b],
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
         let mut net = TubeNetwork {
             branches: out,
             children,
@@ -338,6 +392,7 @@ impl TubeNetwork {
                 hint: LumenHint::default(),
             },
             is_leaf,
+            segments,
         };
         net.entry.hint = net.global(entry_point).hint;
         Ok(net)
@@ -443,50 +498,40 @@ impl TubeNetwork {
     }
 
     fn segment_hit(&self, b: usize, s: usize, p: V3) -> (LumenHit, f64) {
-        let br = &self.branches[b];
-        let a = br.points[s];
-        let e = br.points[s + 1] - a;
-        let len2 = e.norm2();
-        let raw = if len2 > 0.0 {
-            (p - a).dot(e) / len2
-        } else {
-            0.0
-        };
-        let t = raw.clamp(0.0, 1.0);
-        let c = a + e * t;
-        let r = br.radii[s] + (br.radii[s + 1] - br.radii[s]) * t;
-        let tangent = e.normalized_or(V3::new(0.0, 0.0, 1.0));
-        let closed = (raw < 0.0 && s == 0 && br.parent.is_none())
-            || (raw > 1.0 && s + 2 == br.points.len() && self.is_leaf[b]);
+        let seg = &self.segments[b][s];
+        let (raw, _, c, r, clearance) = seg.closest(p);
+        let closed = (raw < 0.0 && seg.closed_start) || (raw > 1.0 && seg.closed_end);
         let hit = LumenHit {
             center: c,
-            tangent: if closed { V3::ZERO } else { tangent },
+            tangent: if closed { V3::ZERO } else { seg.tangent },
             radius_mm: r,
             hint: LumenHint {
                 branch: b as u32,
                 segment: s as u32,
             },
         };
-        let clearance = r - (p - c).norm();
         (hit, clearance)
     }
 
-    fn scan_window(&self, b: usize, center: i64, p: V3, best: &mut Option<(LumenHit, f64)>) {
-        let nseg = self.branches[b].points.len() as i64 - 1;
+    /// Best (largest clearance, first on ties) segment of the window around `center` of branch
+    /// `b`, merged into `best` = (branch, segment, clearance).
+    fn scan_window(&self, b: usize, center: i64, p: V3, best: &mut (usize, usize, f64)) {
+        let segs = &self.segments[b];
+        let nseg = segs.len() as i64;
         let lo = (center - WINDOW).max(0);
         let hi = (center + WINDOW).min(nseg - 1);
         for s in lo..=hi {
-            let (h, c) = self.segment_hit(b, s as usize, p);
-            if best.as_ref().is_none_or(|(_, bc)| c > *bc) {
-                *best = Some((h, c));
+            let c = segs[s as usize].closest(p).4;
+            if c > best.2 {
+                *best = (b, s as usize, c);
             }
         }
     }
 
     fn local(&self, p: V3, hint: LumenHint) -> (LumenHit, f64) {
-        let mut best: Option<(LumenHit, f64)> = None;
+        let mut best = (usize::MAX, 0usize, f64::NEG_INFINITY);
         let b = (hint.branch as usize).min(self.branches.len() - 1);
-        let nseg = self.branches[b].points.len() as i64 - 1;
+        let nseg = self.segments[b].len() as i64;
         let seg = (hint.segment as i64).min(nseg - 1);
         self.scan_window(b, seg, p, &mut best);
         if let Some((pb, ps)) = self.branches[b].parent
@@ -499,20 +544,27 @@ impl TubeNetwork {
                 self.scan_window(child as usize, 0, p, &mut best);
             }
         }
-        best.expect("windows are never empty")
+        if best.0 == usize::MAX {
+            // Only a NaN point leaves every comparison false: report the window's first segment.
+            let s0 = (seg - WINDOW).max(0) as usize;
+            return self.segment_hit(b, s0, p);
+        }
+        self.segment_hit(best.0, best.1, p)
     }
 
     fn global(&self, p: V3) -> LumenHit {
-        let mut best: Option<(LumenHit, f64)> = None;
-        for b in 0..self.branches.len() {
-            for s in 0..self.branches[b].points.len() - 1 {
-                let (h, c) = self.segment_hit(b, s, p);
-                if best.as_ref().is_none_or(|(_, bc)| c > *bc) {
-                    best = Some((h, c));
+        let mut best = (0usize, 0usize, f64::NEG_INFINITY);
+        let mut found = false;
+        for b in 0..self.segments.len() {
+            for (s, seg) in self.segments[b].iter().enumerate() {
+                let c = seg.closest(p).4;
+                if !found || c > best.2 {
+                    best = (b, s, c);
+                    found = true;
                 }
             }
         }
-        best.expect("network is never empty").0
+        self.segment_hit(best.0, best.1, p).0
     }
 }
 

@@ -75,7 +75,7 @@ impl Default for SimParams {
     fn default() -> Self {
         SimParams {
             control_dt_s: 1.0 / 7.5,
-            substeps: 2,
+            substeps: 1,
             max_translation_mm_s: 40.0,
             max_rotation_deg_s: 180.0,
             friction_coefficient: 0.1,
