@@ -170,12 +170,27 @@ def shape_difference(ours_mm, peer_mm):
     tb = b[-1] - b[-2]
     cosang = np.dot(ta, tb) / (np.linalg.norm(ta) * np.linalg.norm(tb))
     return {
+        "tip_azimuth_deg": tip_azimuth_deg(b),
+        "tip_azimuth_minus_ours_deg": wrap_deg(tip_azimuth_deg(b) - tip_azimuth_deg(a)),
         "compared_length_mm": float(q[n - 1]),
         "max_mm": float(d.max()),
         "mean_mm": float(d.mean()),
         "tip_mm": float(d[0]),
         "tip_direction_deg": float(math.degrees(math.acos(max(-1.0, min(1.0, cosang))))),
     }
+
+
+def wrap_deg(a):
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def tip_azimuth_deg(points_mm):
+    """Where the tip points around the lead-out axis (+x): angle of the tip direction's (y, z)
+    component from +y towards +z, deg. The scenario's tip ends in the lead-out, so this reads
+    the tip rotation actually transmitted (a lagging twist shows as a difference)."""
+    p = np.asarray(points_mm, float)
+    t = p[-1] - p[-2]
+    return float(math.degrees(math.atan2(t[2], t[1])))
 
 
 def max_wall_excess_mm(points_mm):

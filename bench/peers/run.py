@@ -156,6 +156,7 @@ def main():
             "load_before": main_ours["load_before"],
             "nodes": main_ours["nodes"],
             "max_wall_excess_mm": C.max_wall_excess_mm(main_ours["nodes"]),
+            "tip_azimuth_deg": C.tip_azimuth_deg(main_ours["nodes"]),
         }
     )
     start = main_ours["start_nodes"]
@@ -203,22 +204,24 @@ def main():
     base = results["runs"][0]["steps_per_s"]
     print()
     print(f"scenario (b), {results['machine']['cpu']}, {results['machine']['cores']} cores")
-    hdr = f"{'engine':<26}{'steps':>6}{'steps/s':>12}{'vs rod-sim':>12}{'max mm':>9}{'mean mm':>9}{'tip mm':>8}{'tip deg':>8}{'wall+ mm':>9}"
+    hdr = f"{'engine':<26}{'steps':>6}{'steps/s':>12}{'vs rod-sim':>12}{'max mm':>9}{'mean mm':>9}{'tip mm':>8}{'tip deg':>8}{'twist':>7}{'wall+ mm':>9}"
     print(hdr)
     print("-" * len(hdr))
     for r in results["runs"]:
         sd = r.get("shape_vs_rod_sim")
         cols = (
             f"{sd['max_mm']:>9.2f}{sd['mean_mm']:>9.2f}{sd['tip_mm']:>8.2f}{sd['tip_direction_deg']:>8.1f}"
+            f"{sd['tip_azimuth_minus_ours_deg']:>7.1f}"
             if sd
-            else f"{'-':>9}{'-':>9}{'-':>8}{'-':>8}"
+            else f"{'-':>9}{'-':>9}{'-':>8}{'-':>8}{'-':>7}"
         )
         print(
             f"{r['engine']:<26}{r['steps']:>6}{r['steps_per_s']:>12.3f}{r['steps_per_s'] / base:>12.2e}"
             f"{cols}{r['max_wall_excess_mm']:>9.3f}"
         )
     print("(max/mean/tip mm: distance to rod-sim's final shape at equal arc length from the tip;")
-    print(" tip deg: angle between tip directions; wall+ mm: worst node beyond the lumen clearance)")
+    print(" tip deg: angle between tip directions; twist: tip azimuth about the lead-out axis minus")
+    print(" rod-sim's, deg (negative = the tip rotation lags); wall+ mm: worst node beyond the clearance)")
     with open(args.out, "w") as f:
         json.dump(results, f, indent=1)
     print(f"wrote {args.out}")
