@@ -197,6 +197,12 @@ def main():
             r["engine"] = f"MuJoCo (dt {dt * 1e3:g} ms)"
             results["runs"].append(r)
 
+    # The peers against each other (same step count only): the spread that rod-sim's differences
+    # should be read against.
+    pe = [r for r in results["runs"] if r["engine"] == "PyElastica" and r["steps"] == args.steps]
+    mj = [r for r in results["runs"] if r["engine"].startswith("MuJoCo")]
+    if pe and mj:
+        results["pyelastica_vs_mujoco"] = C.shape_difference(pe[0]["nodes"], mj[0]["nodes"])
     results["load_after"] = load()
     results["finished_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
@@ -222,6 +228,27 @@ def main():
     print("(max/mean/tip mm: distance to rod-sim's final shape at equal arc length from the tip;")
     print(" tip deg: angle between tip directions; twist: tip azimuth about the lead-out axis minus")
     print(" rod-sim's, deg (negative = the tip rotation lags); wall+ mm: worst node beyond the clearance)")
+    if "pyelastica_vs_mujoco" in results:
+        sd = results["pyelastica_vs_mujoco"]
+        print(
+            f"PyElastica vs {mj[0]['engine']}: max {sd['max_mm']:.2f} mm, mean {sd['mean_mm']:.2f} mm, "
+            f"tip {sd['tip_mm']:.2f} mm, tip direction {sd['tip_direction_deg']:.1f} deg"
+        )
+    print()
+    print("| engine | control steps | steps/s | x rod-sim | max / mean mm | tip mm | tip dir deg | twist deg | wall+ mm |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in results["runs"]:
+        sd = r.get("shape_vs_rod_sim")
+        shape = (
+            f"{sd['max_mm']:.2f} / {sd['mean_mm']:.2f} | {sd['tip_mm']:.2f} | {sd['tip_direction_deg']:.1f} | "
+            f"{sd['tip_azimuth_minus_ours_deg']:+.1f}"
+            if sd
+            else "- | - | - | -"
+        )
+        print(
+            f"| {r['engine']} | {r['steps']} | {r['steps_per_s']:.3g} | {r['steps_per_s'] / base:.2g} | {shape} | "
+            f"{r['max_wall_excess_mm']:+.3f} |"
+        )
     with open(args.out, "w") as f:
         json.dump(results, f, indent=1)
     print(f"wrote {args.out}")
