@@ -12,6 +12,9 @@ pub struct BandedMatrix {
     w: usize,
     /// Row-major lower band, `(w + 1)` entries per row; entry (i, j) at `i * (w + 1) + (j + w - i)`.
     data: Vec<f64>,
+    /// After [`BandedMatrix::cholesky_in_place`]: `1 / L[i][i]` (one division per row instead of
+    /// one per entry; divisions are what the factorisation's dependency chain waits on).
+    inv_diag: Vec<f64>,
 }
 
 /// Why a factorisation failed.
@@ -28,6 +31,7 @@ impl BandedMatrix {
             n,
             w,
             data: vec![0.0; n * (w + 1)],
+            inv_diag: Vec::new(),
         }
     }
 
@@ -114,7 +118,35 @@ impl BandedMatrix {
     pub fn cholesky_in_place(&mut self) -> Result<(), NotPositiveDefinite> {
         let (n, w) = (self.n, self.w);
         let stride = w + 1;
+        self.inv_diag.clear();
+        self.inv_diag.resize(n, 0.0);
         for i in 0..n {
+            if w == 8 && i >= 8 {
+                // The rod's case (3 unknowns per node, bending stencil of 3 nodes): a fixed-width
+                // row the compiler unrolls. Same operations in the same order as the loop below.
+                let (before, rest) = self.data.split_at_mut(i * 9);
+                let row_i: &mut [f64; 9] = (&mut rest[..9]).try_into().expect("row of 9");
+                for jj in 0..8 {
+                    let j = i - 8 + jj;
+                    let row_j = &before[j * 9..j * 9 + 9];
+                    let mut sum = row_i[jj];
+                    for t in 0..jj {
+                        sum -= row_i[t] * row_j[8 - jj + t];
+                    }
+                    row_i[jj] = sum * self.inv_diag[j];
+                }
+                let mut sum = row_i[8];
+                for t in 0..8 {
+                    sum -= row_i[t] * row_i[t];
+                }
+                if sum.is_nan() || sum <= 0.0 || !sum.is_finite() {
+                    return Err(NotPositiveDefinite { row: i });
+                }
+                let d = sum.sqrt();
+                row_i[8] = d;
+                self.inv_diag[i] = 1.0 / d;
+                continue;
+            }
             let j0 = i.saturating_sub(w);
             let (before, rest) = self.data.split_at_mut(i * stride);
             let row_i = &mut rest[..stride];
@@ -131,14 +163,16 @@ impl BandedMatrix {
                     if sum.is_nan() || sum <= 0.0 || !sum.is_finite() {
                         return Err(NotPositiveDefinite { row: i });
                     }
-                    row_i[w] = sum.sqrt();
+                    let d = sum.sqrt();
+                    row_i[w] = d;
+                    self.inv_diag[i] = 1.0 / d;
                 } else {
                     let row_j = &before[j * stride..(j + 1) * stride];
                     let oj = j0 + w - j;
                     for (a, b) in row_i[oi..oi + len].iter().zip(&row_j[oj..oj + len]) {
                         sum -= a * b;
                     }
-                    row_i[j + w - i] = sum / row_j[w];
+                    row_i[j + w - i] = sum * self.inv_diag[j];
                 }
             }
         }
@@ -156,7 +190,7 @@ impl BandedMatrix {
             for (l, x) in row[k0 + w - i..w].iter().zip(&b[k0..i]) {
                 sum -= l * x;
             }
-            b[i] = sum / row[w];
+            b[i] = sum * self.inv_diag[i];
         }
         for i in (0..n).rev() {
             let mut sum = b[i];
@@ -164,7 +198,7 @@ impl BandedMatrix {
             for k in (i + 1)..=k1 {
                 sum -= self.data[k * stride + i + w - k] * b[k];
             }
-            b[i] = sum / self.data[i * stride + w];
+            b[i] = sum * self.inv_diag[i];
         }
     }
 }

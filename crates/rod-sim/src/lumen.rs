@@ -267,6 +267,11 @@ struct Segment {
     r1: f64,
     closed_start: bool,
     closed_end: bool,
+    /// Midpoint, and half length plus the larger end radius plus a rounding margin: no point
+    /// of the segment's tube is farther than `reach` from `mid`, so a point `p` has clearance at
+    /// most `reach - |p - mid|` there (used to skip segments that cannot win).
+    mid: V3,
+    reach: f64,
 }
 
 impl Segment {
@@ -378,6 +383,8 @@ impl TubeNetwork {
                             r1: br.radii[s + 1],
                             closed_start: s == 0 && br.parent.is_none(),
                             closed_end: s + 2 == br.points.len() && is_leaf[b],
+                            mid: a + e * 0.5,
+                            reach: 0.5 * e.norm() + br.radii[s].max(br.radii[s + 1]) + 1e-6,
                         }
                     })
                     .collect()
@@ -514,14 +521,35 @@ impl TubeNetwork {
     }
 
     /// Best (largest clearance, first on ties) segment of the window around `center` of branch
-    /// `b`, merged into `best` = (branch, segment, clearance).
-    fn scan_window(&self, b: usize, center: i64, p: V3, best: &mut (usize, usize, f64)) {
+    /// `b`, merged into `best` = (branch, segment, clearance). `floor` is a clearance some
+    /// scanned segment is known to reach (the hint's): a segment that cannot reach it, or cannot
+    /// exceed the best so far, cannot win and is skipped, so the result equals a full scan.
+    fn scan_window(
+        &self,
+        b: usize,
+        center: i64,
+        p: V3,
+        floor: f64,
+        best: &mut (usize, usize, f64),
+    ) {
         let segs = &self.segments[b];
         let nseg = segs.len() as i64;
         let lo = (center - WINDOW).max(0);
         let hi = (center + WINDOW).min(nseg - 1);
         for s in lo..=hi {
-            let c = segs[s as usize].closest(p).4;
+            let seg = &segs[s as usize];
+            // Clearance on this segment is at most reach - |p - mid| (triangle inequality).
+            let d2 = (p - seg.mid).norm2();
+            let not_above_best = seg.reach - best.2;
+            let below_floor = seg.reach - floor;
+            if not_above_best <= 0.0
+                || d2 >= not_above_best * not_above_best
+                || below_floor < 0.0
+                || d2 > below_floor * below_floor
+            {
+                continue;
+            }
+            let c = seg.closest(p).4;
             if c > best.2 {
                 *best = (b, s as usize, c);
             }
@@ -533,15 +561,21 @@ impl TubeNetwork {
         let b = (hint.branch as usize).min(self.branches.len() - 1);
         let nseg = self.segments[b].len() as i64;
         let seg = (hint.segment as i64).min(nseg - 1);
-        self.scan_window(b, seg, p, &mut best);
+        let floor = self.segments[b][seg.max(0) as usize].closest(p).4;
+        let floor = if floor.is_nan() {
+            f64::NEG_INFINITY
+        } else {
+            floor
+        };
+        self.scan_window(b, seg, p, floor, &mut best);
         if let Some((pb, ps)) = self.branches[b].parent
             && seg <= WINDOW
         {
-            self.scan_window(pb as usize, ps as i64, p, &mut best);
+            self.scan_window(pb as usize, ps as i64, p, floor, &mut best);
         }
         for &(child, ps) in &self.children[b] {
             if (ps as i64 - seg).abs() <= WINDOW + 1 {
-                self.scan_window(child as usize, 0, p, &mut best);
+                self.scan_window(child as usize, 0, p, floor, &mut best);
             }
         }
         if best.0 == usize::MAX {

@@ -38,6 +38,11 @@ pub struct SolverParams {
     pub max_iterations: u32,
     /// Convergence: largest node displacement of the last Newton step, mm.
     pub tolerance_mm: f64,
+    /// Convergence, alternatively: the Newton decrement `-g . d` of the last (full) step, N mm
+    /// (twice the energy decrease its quadratic model predicted). Displacement alone is a poor
+    /// test here: a long shaft in a wide vessel has modes so soft that a negligible energy and
+    /// force imbalance still moves nodes by tenths of a millimetre per iteration. 0 disables.
+    pub decrement_tolerance_n_mm: f64,
     /// Stiffness `kappa` of the wall barrier `-kappa (g - g0)^2 ln(g / g0)`, N/mm^2 (the force
     /// at half the activation distance is about `1.19 kappa g0`).
     pub barrier_stiffness_n_per_mm2: f64,
@@ -63,6 +68,7 @@ impl Default for SolverParams {
         SolverParams {
             max_iterations: 12,
             tolerance_mm: 1e-2,
+            decrement_tolerance_n_mm: 1e-3,
             barrier_stiffness_n_per_mm2: 2.0,
             barrier_distance_mm: 0.1,
             axial_stiffness_n: 2000.0,
@@ -165,6 +171,7 @@ pub struct RodSolver {
     targets: Vec<V3>,
     trial: Vec<V3>,
     frame: Vec<V3>,
+    tangents: Vec<V3>,
 }
 
 /// Minimum lumen allowance (radius minus device radius), mm: a vessel narrower than the device
@@ -254,10 +261,14 @@ impl RodSolver {
         self.targets.clear();
         self.targets.resize(n, V3::ZERO);
         self.frame.clear();
+        self.tangents.clear();
         if n < 2 {
             return;
         }
+        // Unit edge tangents (a degenerate edge inherits the previous one) and the Bishop frame
+        // carried along them from the clamp.
         let mut t_prev = (x[1] - x[0]).normalized_or(V3::new(0.0, 0.0, 1.0));
+        self.tangents.push(t_prev);
         let mut u = p.frame_reference;
         self.frame.push(u);
         for e in 1..n - 1 {
@@ -265,19 +276,19 @@ impl RodSolver {
             u = parallel_transport(u, t_prev, t);
             u = (u - t * t.dot(u)).normalized_or(t.any_perpendicular());
             self.frame.push(u);
+            self.tangents.push(t);
             t_prev = t;
         }
-        let mut t_prev = (x[1] - x[0]).normalized_or(V3::new(0.0, 0.0, 1.0));
         for j in 1..n - 1 {
             let (a, b) = p.rest_turn[j];
             let theta = (a * a + b * b).sqrt();
             if theta > 1e-12 {
+                let t_prev = self.tangents[j - 1];
                 let u1 = self.frame[j - 1];
                 let u2 = t_prev.cross(u1);
                 let dir = (u1 * a + u2 * b) * (1.0 / theta);
                 self.targets[j] = t_prev * (theta.cos() - 1.0) + dir * theta.sin();
             }
-            t_prev = (x[j + 1] - x[j]).normalized_or(t_prev);
         }
     }
 
@@ -380,13 +391,10 @@ impl RodSolver {
             for a in 0..3 {
                 self.add_grad(f, nodes[a], d * (k * c[a]));
                 for b in 0..=a {
+                    // Bending couples nodes through multiples of the identity: only the three
+                    // diagonal entries of each block are non-zero.
                     let v = k * c[a] * c[b];
-                    let blk = [[v, 0.0, 0.0], [0.0, v, 0.0], [0.0, 0.0, v]];
-                    if a == b {
-                        self.add_block_diag(f, nodes[a], v);
-                    } else {
-                        self.add_block(f, nodes[a], nodes[b], &blk);
-                    }
+                    self.add_identity_block(f, nodes[a], nodes[b], v);
                 }
             }
         }
@@ -473,6 +481,17 @@ impl RodSolver {
             if !p.external_force.is_empty() {
                 self.add_grad(f, i, -p.external_force[i]);
             }
+        }
+    }
+
+    /// Adds `v I` to block (a, b), a >= b (for a == b the same as [`Self::add_block_diag`]).
+    fn add_identity_block(&mut self, fixed: usize, a: usize, b: usize, v: f64) {
+        if a < fixed || b < fixed {
+            return;
+        }
+        let (ia, ib) = (3 * (a - fixed), 3 * (b - fixed));
+        for r in 0..3 {
+            self.hessian.add(ia + r, ib + r, v);
         }
     }
 
@@ -647,7 +666,11 @@ impl RodSolver {
                 break;
             }
             x.copy_from_slice(&self.trial);
-            if max_disp * alpha < p.params.tolerance_mm && alpha >= 0.5 * scale {
+            let decrement = -slope / scale;
+            if alpha >= 0.5 * scale
+                && (max_disp * alpha < p.params.tolerance_mm
+                    || decrement < p.params.decrement_tolerance_n_mm)
+            {
                 status = SolveStatus::Converged;
                 break;
             }

@@ -32,6 +32,9 @@ fn cantilever(n: usize, load_n: f64) -> (V3, SolveStatus, u32) {
     let params = SolverParams {
         max_iterations: 200,
         tolerance_mm: 1e-7,
+        // Beam-theory accuracy: the default decrement test (1e-3 N mm) is looser than this
+        // problem's whole energy at the small load; 1e-12 N mm is converged to rounding.
+        decrement_tolerance_n_mm: 1e-12,
         max_step_mm: 20.0,
         ..SolverParams::default()
     };
