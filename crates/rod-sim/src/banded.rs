@@ -66,6 +66,23 @@ impl BandedMatrix {
         }
     }
 
+    /// Adds a 3x3 block with its top-left corner at (i0, j0), `i0 >= j0`: wholly (i0 > j0, the
+    /// block must lie below the diagonal and inside the band) or, on the diagonal (i0 == j0),
+    /// its lower triangle. Direct writes: the rod assembly adds blocks, not scalars.
+    #[inline]
+    pub fn add_block3(&mut self, i0: usize, j0: usize, m: &[[f64; 3]; 3]) {
+        debug_assert!(i0 >= j0 && (i0 == j0 || (i0 >= j0 + 3 && i0 + 2 - j0 <= self.w)));
+        let w = self.w;
+        for r in 0..3 {
+            let i = i0 + r;
+            let row = &mut self.data[i * (w + 1)..(i + 1) * (w + 1)];
+            let cmax = if i0 == j0 { r } else { 2 };
+            for c in 0..=cmax {
+                row[j0 + c + w - i] += m[r][c];
+            }
+        }
+    }
+
     /// Entry (i, j) of the symmetric matrix (0 outside the band).
     pub fn get(&self, i: usize, j: usize) -> f64 {
         let (r, c) = if i >= j { (i, j) } else { (j, i) };
@@ -192,13 +209,16 @@ impl BandedMatrix {
             }
             b[i] = sum * self.inv_diag[i];
         }
+        // Backward substitution column by column: once x_i is known, remove its contribution
+        // from the rows above, reading row i of L contiguously.
         for i in (0..n).rev() {
-            let mut sum = b[i];
-            let k1 = (i + w).min(n - 1);
-            for k in (i + 1)..=k1 {
-                sum -= self.data[k * stride + i + w - k] * b[k];
+            let xi = b[i] * self.inv_diag[i];
+            b[i] = xi;
+            let k0 = i.saturating_sub(w);
+            let row = &self.data[i * stride..(i + 1) * stride];
+            for (bk, l) in b[k0..i].iter_mut().zip(&row[k0 + w - i..w]) {
+                *bk -= l * xi;
             }
-            b[i] = sum * self.inv_diag[i];
         }
     }
 }

@@ -61,6 +61,11 @@ pub struct SolverParams {
     pub max_step_mm: f64,
     /// Friction smoothing: slip below this is treated as elastic stick, mm.
     pub friction_smoothing_mm: f64,
+    /// Within a solve, a node's wall cylinder is re-queried from the lumen only once the node
+    /// has moved farther than this from where it was last queried, mm (every node is queried at
+    /// the first iteration). The cylinder is a first-order model of the wall around the query
+    /// point anyway; 0 re-queries every node every iteration.
+    pub requery_distance_mm: f64,
 }
 
 impl Default for SolverParams {
@@ -75,6 +80,7 @@ impl Default for SolverParams {
             axial_to_bending_ratio: 100.0,
             max_step_mm: 3.0,
             friction_smoothing_mm: 0.02,
+            requery_distance_mm: 0.1,
         }
     }
 }
@@ -172,6 +178,8 @@ pub struct RodSolver {
     trial: Vec<V3>,
     frame: Vec<V3>,
     tangents: Vec<V3>,
+    /// Where each node's wall cylinder was last queried (this solve).
+    query_at: Vec<V3>,
 }
 
 /// Minimum lumen allowance (radius minus device radius), mm: a vessel narrower than the device
@@ -221,10 +229,17 @@ impl RodSolver {
         lumen: &L,
         x: &[V3],
         hints: &mut [LumenHint],
+        first: bool,
     ) {
         let n = x.len();
         self.walls.resize(n, Wall::default());
+        self.query_at.resize(n, V3::ZERO);
+        let requery2 = p.params.requery_distance_mm * p.params.requery_distance_mm;
         for i in p.fixed..n {
+            if !first && (x[i] - self.query_at[i]).norm2() <= requery2 {
+                continue;
+            }
+            self.query_at[i] = x[i];
             let hit: LumenHit = lumen.query(x[i], hints[i]);
             hints[i] = hit.hint;
             let finite = hit.radius_mm.is_finite();
@@ -343,21 +358,12 @@ impl RodSolver {
         e
     }
 
+    /// Adds block (a, b), a >= b, of node indices (the lower triangle only when a == b).
     fn add_block(&mut self, fixed: usize, a: usize, b: usize, m: &[[f64; 3]; 3]) {
         if a < fixed || b < fixed {
             return;
         }
-        let (ia, ib) = (3 * (a - fixed), 3 * (b - fixed));
-        for r in 0..3 {
-            for c in 0..3 {
-                if ia + r >= ib + c {
-                    self.hessian.add(ia + r, ib + c, m[r][c]);
-                } else if a != b {
-                    // Upper-triangle part of an off-diagonal block: mirrored by `add`.
-                    self.hessian.add(ia + r, ib + c, m[r][c]);
-                }
-            }
-        }
+        self.hessian.add_block3(3 * (a - fixed), 3 * (b - fixed), m);
     }
 
     fn add_grad(&mut self, fixed: usize, a: usize, g: V3) {
@@ -371,7 +377,11 @@ impl RodSolver {
     }
 
     /// Assembles gradient and (PSD-projected) Hessian at `x` with the frozen lagged terms.
-    fn assemble(&mut self, p: &RodProblem, x: &[V3]) {
+    ///
+    /// Returns the energy at `x`, accumulated term by term in the same order as
+    /// [`RodSolver::energy`] (so bit-identical to it) while the terms are at hand.
+    fn assemble(&mut self, p: &RodProblem, x: &[V3]) -> f64 {
+        let mut e = 0.0;
         let n = x.len();
         let f = p.fixed;
         let m = 3 * (n - f);
@@ -381,11 +391,12 @@ impl RodSolver {
         // Bending.
         for j in 1..n - 1 {
             let k = p.bending_stiffness[j] / (0.5 * (p.rest_length[j - 1] + p.rest_length[j]));
-            if k == 0.0 || j + 1 < f {
+            if k == 0.0 {
                 continue;
             }
             let (il0, il1) = (1.0 / p.rest_length[j - 1], 1.0 / p.rest_length[j]);
             let d = (x[j + 1] - x[j]) * il1 - (x[j] - x[j - 1]) * il0 - self.targets[j];
+            e += 0.5 * k * d.norm2();
             let nodes = [j - 1, j, j + 1];
             let c = [il0, -(il0 + il1), il1];
             for a in 0..3 {
@@ -407,6 +418,7 @@ impl RodSolver {
             let len = v.norm();
             let nh = v.normalized_or(V3::new(0.0, 0.0, 1.0));
             let force = k * (len - l);
+            e += 0.5 * k * (len - l) * (len - l);
             self.add_grad(f, ed + 1, nh * force);
             self.add_grad(f, ed, nh * (-force));
             let lat = if len > l { 1.0 - l / len } else { 0.0 };
@@ -426,6 +438,7 @@ impl RodSolver {
         let eps = p.params.friction_smoothing_mm;
         for i in f..n {
             let dx = x[i] - p.anchor[i];
+            e += 0.5 * p.regulariser[i] * dx.norm2();
             self.add_grad(f, i, dx * p.regulariser[i]);
             self.add_block_diag(f, i, p.regulariser[i]);
             let w = self.walls[i];
@@ -433,7 +446,8 @@ impl RodSolver {
                 let mut r = x[i] - w.center;
                 r -= w.tangent * w.tangent.dot(r);
                 let d = r.norm();
-                let (_, db, ddb) = barrier(p.params, w.allowed - d);
+                let (eb, db, ddb) = barrier(p.params, w.allowed - d);
+                e += eb;
                 if db != 0.0 && d > 0.0 {
                     // E = b(g), g = allowed - |r|: grad = -b' n, Hess = b'' n n^T - b' (P - n n^T) / d.
                     let nh = r * (1.0 / d);
@@ -455,6 +469,12 @@ impl RodSolver {
                 let slip = x[i] - p.friction_anchor[i];
                 let y = slip - w.normal * w.normal.dot(slip);
                 let ny = y.norm();
+                e += mu_n
+                    * if ny < eps {
+                        0.5 * ny * ny / eps
+                    } else {
+                        ny - 0.5 * eps
+                    };
                 let mut blk = [[0.0; 3]; 3];
                 if ny < eps {
                     self.add_grad(f, i, y * (mu_n / eps));
@@ -479,9 +499,11 @@ impl RodSolver {
                 self.add_block(f, i, i, &blk);
             }
             if !p.external_force.is_empty() {
+                e -= p.external_force[i].dot(x[i]);
                 self.add_grad(f, i, -p.external_force[i]);
             }
         }
+        e
     }
 
     /// Adds `v I` to block (a, b), a >= b (for a == b the same as [`Self::add_block_diag`]).
@@ -555,9 +577,9 @@ impl RodSolver {
         let mut energy = 0.0;
         for _ in 0..p.params.max_iterations {
             iterations += 1;
-            self.update_walls(p, lumen, x, hints);
+            self.update_walls(p, lumen, x, hints, iterations == 1);
             self.update_targets(p, x);
-            self.assemble(p, x);
+            let e0 = self.assemble(p, x);
             // Factorise, shifting the diagonal if rounding made it indefinite (re-assembling, which
             // is rare, instead of keeping a copy every iteration).
             let mut shift = 1e-10 * self.hessian.max_diagonal().max(1e-12);
@@ -633,7 +655,6 @@ impl RodSolver {
                 .map(|(g, d)| g * d)
                 .sum::<f64>()
                 * scale;
-            let e0 = self.energy(p, x);
             energy = e0;
             if slope.is_nan() || slope >= 0.0 {
                 status = SolveStatus::Converged;
