@@ -1,16 +1,20 @@
 """Scenario (b) in MuJoCo 4: a 1D flexcomp rod (discrete elastic rod) in a polygonal tube.
 
 Rod: flexcomp type="direct", dim=1, 121 points at 2 mm (the unloaded shape, tip bent 45 deg
-over 10 mm towards -y, defines the reference curvature), radius 0.4445 mm, young = 43 MPa,
-poisson 0.3 (torsion), edges inextensible (`<edge equality="true"/>`), nitinol mass.
-Drive: the first edge is clamped (`<pin id="0 1"/>`) to a body with a slide (z) and a hinge
-(z) joint of very large armature whose position and velocity are prescribed every physics
-step from bench_action.
-Tube: the 3 mm lumen as 12 flat box walls per cross-section (inscribed radius 3 mm): one long
-box per facet for the lead-in and the lead-out, 30 segments of 3 deg in the bend. Native MuJoCo
-contacts (condim 3, friction 0.1) between the rod's capsule elements and the walls.
-Damping: joint damping on every rod dof = nu * its diagonal mass (same drag as PyElastica's
-uniform damper). Integrator: discrete (implicit rod elasticity), Newton solver.
+over 10 mm towards -y, is the compiled reference and so defines the rest curvature; the start
+shape is set through qpos), radius 0.4445 mm, young = 43 MPa, poisson 0.3 (torsion), edges
+held inextensible by `<edge equality="true"/>`, nitinol mass. The flexcomp sits in the world
+body so that every vertex has three world slide joints (MuJoCo's fast Newton path; a flexcomp
+under a jointed clamp body gave an ill-conditioned effective mass).
+Drive (the clamp): vertices 0 and 1 (the first edge) and the twist joint of edge 0 are
+prescribed every physics step (position and velocity) from bench_action, on the entry axis at
+z = insertion - 240 mm.
+Tube: the 3 mm lumen as 12 flat box walls per cross-section (inscribed radius 3 mm, corners
+3.1 mm): one long box per facet for the lead-in and the lead-out, 30 segments of 3 deg in the
+bend. Native MuJoCo contacts (condim 3, friction 0.1) between the rod's capsule elements and
+the walls.
+Damping: joint damping on every free rod dof = nu * its diagonal mass (the same drag as
+PyElastica's uniform damper). Integrator: discrete (implicit rod elasticity), Newton solver.
 """
 
 import math
@@ -29,7 +33,9 @@ FACETS = 12
 EDGE_SOLREF_TIMECONST_S = 0.002
 EDGE_SOLIMP = "0.9999 0.9999 0.001"
 BEND_SEGMENTS = 30
-WALL_HALF_THICKNESS_M = 0.5e-3
+WALL_HALF_THICKNESS_M = 1.0e-3
+CORNER_OVERLAP_M = 1.0e-3
+SEGMENT_OVERLAP_M = 0.6e-3
 
 
 def _box(name, center, axes, half):
@@ -48,7 +54,10 @@ def _box(name, center, axes, half):
 
 def _tube_walls_xml():
     r = C.TUBE_RADIUS_MM * 1e-3
-    half_w = r * math.tan(math.pi / FACETS) * 1.05  # facets overlap slightly at the corners
+    # Each facet reaches well past the polygon corner (into its neighbour's material): with a
+    # small overlap, a capsule pressed into a corner is pushed out sideways through a box's
+    # narrow end face (the shorter way out of that box) and wedges between the two boxes.
+    half_w = r * math.tan(math.pi / FACETS) + CORNER_OVERLAP_M
     out = []
     y = np.array([0.0, 1.0, 0.0])
 
@@ -75,7 +84,8 @@ def _tube_walls_xml():
         c = cc + R * np.array([-math.cos(phi), 0.0, math.sin(phi)])
         t = np.array([math.sin(phi), 0.0, math.cos(phi)])
         # Long enough to cover the outer wall's arc (plus a little overlap).
-        half_len = (R + r + 2 * WALL_HALF_THICKNESS_M) * math.tan(0.5 * dphi) * 1.1
+        # (the straight segments then stand ~0.04 mm into the lumen at the bend's inner wall)
+        half_len = (R + r + 2 * WALL_HALF_THICKNESS_M) * math.tan(0.5 * dphi) + SEGMENT_OVERLAP_M
         ring(f"bend{s}", c, t, half_len)
     th = C.BEND_ANGLE_RAD
     a = cc + R * np.array([-math.cos(th), 0.0, math.sin(th)])
