@@ -521,15 +521,16 @@ impl TubeNetwork {
     }
 
     /// Best (largest clearance, first on ties) segment of the window around `center` of branch
-    /// `b`, merged into `best` = (branch, segment, clearance). `floor` is a clearance some
-    /// scanned segment is known to reach (the hint's): a segment that cannot reach it, or cannot
-    /// exceed the best so far, cannot win and is skipped, so the result equals a full scan.
+    /// `b`, merged into `best` = (branch, segment, clearance). `floor` is the clearance of
+    /// segment `known.1` of branch `known.0` (the hint's, already computed): a segment that
+    /// cannot reach it, or cannot exceed the best so far, cannot win and is skipped, so the
+    /// result equals a full scan.
     fn scan_window(
         &self,
         b: usize,
         center: i64,
         p: V3,
-        floor: f64,
+        (floor, known): (f64, (usize, usize)),
         best: &mut (usize, usize, f64),
     ) {
         let segs = &self.segments[b];
@@ -537,19 +538,23 @@ impl TubeNetwork {
         let lo = (center - WINDOW).max(0);
         let hi = (center + WINDOW).min(nseg - 1);
         for s in lo..=hi {
-            let seg = &segs[s as usize];
-            // Clearance on this segment is at most reach - |p - mid| (triangle inequality).
-            let d2 = (p - seg.mid).norm2();
-            let not_above_best = seg.reach - best.2;
-            let below_floor = seg.reach - floor;
-            if not_above_best <= 0.0
-                || d2 >= not_above_best * not_above_best
-                || below_floor < 0.0
-                || d2 > below_floor * below_floor
-            {
-                continue;
-            }
-            let c = seg.closest(p).4;
+            let c = if (b, s as usize) == known {
+                floor
+            } else {
+                let seg = &segs[s as usize];
+                // Clearance on this segment is at most reach - |p - mid| (triangle inequality).
+                let d2 = (p - seg.mid).norm2();
+                let not_above_best = seg.reach - best.2;
+                let below_floor = seg.reach - floor;
+                if not_above_best <= 0.0
+                    || d2 >= not_above_best * not_above_best
+                    || below_floor < 0.0
+                    || d2 > below_floor * below_floor
+                {
+                    continue;
+                }
+                seg.closest(p).4
+            };
             if c > best.2 {
                 *best = (b, s as usize, c);
             }
@@ -561,11 +566,11 @@ impl TubeNetwork {
         let b = (hint.branch as usize).min(self.branches.len() - 1);
         let nseg = self.segments[b].len() as i64;
         let seg = (hint.segment as i64).min(nseg - 1);
-        let floor = self.segments[b][seg.max(0) as usize].closest(p).4;
-        let floor = if floor.is_nan() {
-            f64::NEG_INFINITY
+        let (hint_hit, hint_clearance) = self.segment_hit(b, seg.max(0) as usize, p);
+        let floor = if hint_clearance.is_nan() {
+            (f64::NEG_INFINITY, (usize::MAX, 0))
         } else {
-            floor
+            (hint_clearance, (b, seg.max(0) as usize))
         };
         self.scan_window(b, seg, p, floor, &mut best);
         if let Some((pb, ps)) = self.branches[b].parent
@@ -582,6 +587,9 @@ impl TubeNetwork {
             // Only a NaN point leaves every comparison false: report the window's first segment.
             let s0 = (seg - WINDOW).max(0) as usize;
             return self.segment_hit(b, s0, p);
+        }
+        if (best.0, best.1) == (b, seg.max(0) as usize) {
+            return (hint_hit, hint_clearance);
         }
         self.segment_hit(best.0, best.1, p)
     }

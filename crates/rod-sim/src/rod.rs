@@ -39,10 +39,14 @@ pub struct SolverParams {
     /// Convergence: largest node displacement of the last Newton step, mm.
     pub tolerance_mm: f64,
     /// Convergence, alternatively: the Newton decrement `-g . d` of the last (full) step, N mm
-    /// (twice the energy decrease its quadratic model predicted). Displacement alone is a poor
-    /// test here: a long shaft in a wide vessel has modes so soft that a negligible energy and
-    /// force imbalance still moves nodes by tenths of a millimetre per iteration. 0 disables.
+    /// (twice the energy decrease its quadratic model predicted), below this while that step
+    /// moved no node more than [`SolverParams::decrement_max_step_mm`]. Displacement alone is a
+    /// poor test here: a long shaft in a wide vessel has modes so soft that a negligible energy
+    /// and force imbalance still moves nodes by tenths of a millimetre per iteration. 0 disables.
     pub decrement_tolerance_n_mm: f64,
+    /// Largest node displacement of the last step for the decrement test to count, mm (bounds
+    /// what a soft mode may still owe when the solve stops on the decrement).
+    pub decrement_max_step_mm: f64,
     /// Stiffness `kappa` of the wall barrier `-kappa (g - g0)^2 ln(g / g0)`, N/mm^2 (the force
     /// at half the activation distance is about `1.19 kappa g0`).
     pub barrier_stiffness_n_per_mm2: f64,
@@ -74,6 +78,7 @@ impl Default for SolverParams {
             max_iterations: 12,
             tolerance_mm: 1e-2,
             decrement_tolerance_n_mm: 1e-3,
+            decrement_max_step_mm: 0.1,
             barrier_stiffness_n_per_mm2: 2.0,
             barrier_distance_mm: 0.1,
             axial_stiffness_n: 2000.0,
@@ -180,6 +185,11 @@ pub struct RodSolver {
     tangents: Vec<V3>,
     /// Where each node's wall cylinder was last queried (this solve).
     query_at: Vec<V3>,
+    /// Per solve, fixed: bending coefficient `EI / lbar` per vertex, `1 / l` and stretch
+    /// stiffness per edge (the same expressions the loops evaluated, computed once).
+    bend_k: Vec<f64>,
+    inv_len: Vec<f64>,
+    edge_k: Vec<f64>,
 }
 
 /// Minimum lumen allowance (radius minus device radius), mm: a vessel narrower than the device
@@ -307,24 +317,40 @@ impl RodSolver {
         }
     }
 
+    /// The per-solve coefficients (see the fields).
+    fn precompute(&mut self, p: &RodProblem, n: usize) {
+        self.bend_k.clear();
+        self.inv_len.clear();
+        self.edge_k.clear();
+        self.bend_k.push(0.0);
+        for j in 1..n - 1 {
+            self.bend_k
+                .push(p.bending_stiffness[j] / (0.5 * (p.rest_length[j - 1] + p.rest_length[j])));
+        }
+        for e in 0..n - 1 {
+            self.inv_len.push(1.0 / p.rest_length[e]);
+            self.edge_k.push(edge_stiffness(p, e));
+        }
+    }
+
     /// Energy with the frozen lagged terms.
     fn energy(&self, p: &RodProblem, x: &[V3]) -> f64 {
         let n = x.len();
         let mut e = 0.0;
         for j in 1..n - 1 {
-            let k = p.bending_stiffness[j] / (0.5 * (p.rest_length[j - 1] + p.rest_length[j]));
+            let k = self.bend_k[j];
             if k == 0.0 {
                 continue;
             }
-            let d = (x[j + 1] - x[j]) * (1.0 / p.rest_length[j])
-                - (x[j] - x[j - 1]) * (1.0 / p.rest_length[j - 1])
+            let d = (x[j + 1] - x[j]) * self.inv_len[j]
+                - (x[j] - x[j - 1]) * self.inv_len[j - 1]
                 - self.targets[j];
             e += 0.5 * k * d.norm2();
         }
         let first_edge = p.fixed.saturating_sub(1);
         for ed in first_edge..n - 1 {
             let l = p.rest_length[ed];
-            let k = edge_stiffness(p, ed);
+            let k = self.edge_k[ed];
             let s = (x[ed + 1] - x[ed]).norm() - l;
             e += 0.5 * k * s * s;
         }
@@ -390,11 +416,11 @@ impl RodSolver {
         self.gradient.resize(m, 0.0);
         // Bending.
         for j in 1..n - 1 {
-            let k = p.bending_stiffness[j] / (0.5 * (p.rest_length[j - 1] + p.rest_length[j]));
+            let k = self.bend_k[j];
             if k == 0.0 {
                 continue;
             }
-            let (il0, il1) = (1.0 / p.rest_length[j - 1], 1.0 / p.rest_length[j]);
+            let (il0, il1) = (self.inv_len[j - 1], self.inv_len[j]);
             let d = (x[j + 1] - x[j]) * il1 - (x[j] - x[j - 1]) * il0 - self.targets[j];
             e += 0.5 * k * d.norm2();
             let nodes = [j - 1, j, j + 1];
@@ -413,10 +439,15 @@ impl RodSolver {
         let first_edge = f.saturating_sub(1);
         for ed in first_edge..n - 1 {
             let l = p.rest_length[ed];
-            let k = edge_stiffness(p, ed);
+            let k = self.edge_k[ed];
             let v = x[ed + 1] - x[ed];
             let len = v.norm();
-            let nh = v.normalized_or(V3::new(0.0, 0.0, 1.0));
+            // As `normalized_or` computes it, without a second square root.
+            let nh = if len > 1e-300 && len.is_finite() {
+                v * (1.0 / len)
+            } else {
+                V3::new(0.0, 0.0, 1.0)
+            };
             let force = k * (len - l);
             e += 0.5 * k * (len - l) * (len - l);
             self.add_grad(f, ed + 1, nh * force);
@@ -572,6 +603,7 @@ impl RodSolver {
             };
         }
         let m = 3 * (n - p.fixed);
+        self.precompute(p, n);
         let mut status = SolveStatus::IterationLimit;
         let mut iterations = 0;
         let mut energy = 0.0;
@@ -604,16 +636,18 @@ impl RodSolver {
                 break;
             }
             // Trust region on the node displacement.
-            let mut max_disp = 0.0f64;
+            let mut max_disp2 = 0.0f64;
             for i in 0..m / 3 {
-                let d = V3::new(
+                let d2 = V3::new(
                     self.direction[3 * i],
                     self.direction[3 * i + 1],
                     self.direction[3 * i + 2],
                 )
-                .norm();
-                max_disp = max_disp.max(d);
+                .norm2();
+                max_disp2 = max_disp2.max(d2);
             }
+            // sqrt is monotone and correctly rounded: the same as the largest norm.
+            let max_disp = max_disp2.sqrt();
             let mut scale = 1.0;
             if max_disp > p.params.max_step_mm {
                 scale = p.params.max_step_mm / max_disp;
@@ -638,8 +672,15 @@ impl RodSolver {
                 if qq <= 0.0 {
                     continue;
                 }
+                // |r + a q|^2 <= 2 (|r|^2 + a^2 |q|^2): a node that cannot reach its wall within
+                // 1.25 alpha_max cannot lower alpha_max (which only ever decreases) below.
+                let rr = r.norm2();
+                let a1 = 1.25 * alpha_max;
+                if 2.0 * (rr + qq * a1 * a1) < w.allowed * w.allowed {
+                    continue;
+                }
                 let rq = r.dot(q);
-                let c = r.norm2() - w.allowed * w.allowed;
+                let c = rr - w.allowed * w.allowed;
                 let disc = rq * rq - qq * c;
                 if disc >= 0.0 {
                     let root = (-rq + disc.sqrt()) / qq;
@@ -690,7 +731,8 @@ impl RodSolver {
             let decrement = -slope / scale;
             if alpha >= 0.5 * scale
                 && (max_disp * alpha < p.params.tolerance_mm
-                    || decrement < p.params.decrement_tolerance_n_mm)
+                    || (decrement < p.params.decrement_tolerance_n_mm
+                        && max_disp * alpha < p.params.decrement_max_step_mm))
             {
                 status = SolveStatus::Converged;
                 break;
