@@ -80,7 +80,7 @@ def main():
     ap.add_argument("--pyelastica-steps", type=int, default=None, help="fewer steps for PyElastica (slow)")
     ap.add_argument("--repeat", type=int, default=5, help="timing repeats of rod-sim (best is reported)")
     ap.add_argument("--damping", type=float, default=10.0, help="peers' velocity damping, 1/s")
-    ap.add_argument("--pe-dt", type=float, default=6e-6, help="PyElastica time step, s (stability ~< 8e-6)")
+    ap.add_argument("--pe-dt", type=float, default=6e-6, help="PyElastica time step, s (9e-6 diverges)")
     ap.add_argument(
         "--pe-mass-scale",
         type=float,
