@@ -43,6 +43,15 @@ impl BandedMatrix {
         self.data.resize(n * (w + 1), 0.0);
     }
 
+    /// Becomes a copy of `other` (reusing the allocation; the factorisation state is dropped).
+    pub fn copy_from(&mut self, other: &BandedMatrix) {
+        self.n = other.n;
+        self.w = other.w;
+        self.data.clear();
+        self.data.extend_from_slice(&other.data);
+        self.inv_diag.clear();
+    }
+
     /// Dimension.
     pub fn n(&self) -> usize {
         self.n

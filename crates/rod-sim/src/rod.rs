@@ -190,6 +190,9 @@ pub struct RodSolver {
     bend_k: Vec<f64>,
     inv_len: Vec<f64>,
     edge_k: Vec<f64>,
+    /// Per solve, fixed: the bending part of the Hessian (multiples of the identity that depend
+    /// on the rest lengths and stiffnesses only); each assembly starts from a copy of it.
+    bending_hessian: BandedMatrix,
 }
 
 /// Minimum lumen allowance (radius minus device radius), mm: a vessel narrower than the device
@@ -331,6 +334,32 @@ impl RodSolver {
             self.inv_len.push(1.0 / p.rest_length[e]);
             self.edge_k.push(edge_stiffness(p, e));
         }
+        // The same additions in the same order as the bending loop of the full assembly did.
+        let f = p.fixed;
+        let h = &mut self.bending_hessian;
+        h.reset(3 * (n - f), HALF_BANDWIDTH);
+        for j in 1..n - 1 {
+            let k = self.bend_k[j];
+            if k == 0.0 {
+                continue;
+            }
+            let (il0, il1) = (self.inv_len[j - 1], self.inv_len[j]);
+            let nodes = [j - 1, j, j + 1];
+            let c = [il0, -(il0 + il1), il1];
+            for a in 0..3 {
+                for b in 0..=a {
+                    // Bending couples nodes through multiples of the identity: only the three
+                    // diagonal entries of each block are non-zero.
+                    let v = k * c[a] * c[b];
+                    if nodes[a] >= f && nodes[b] >= f {
+                        let (ia, ib) = (3 * (nodes[a] - f), 3 * (nodes[b] - f));
+                        for r in 0..3 {
+                            h.add(ia + r, ib + r, v);
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// Energy with the frozen lagged terms.
@@ -411,10 +440,11 @@ impl RodSolver {
         let n = x.len();
         let f = p.fixed;
         let m = 3 * (n - f);
-        self.hessian.reset(m, HALF_BANDWIDTH);
+        debug_assert_eq!(self.bending_hessian.n(), m);
+        self.hessian.copy_from(&self.bending_hessian);
         self.gradient.clear();
         self.gradient.resize(m, 0.0);
-        // Bending.
+        // Bending (its Hessian is the per-solve constant copied above).
         for j in 1..n - 1 {
             let k = self.bend_k[j];
             if k == 0.0 {
@@ -427,12 +457,6 @@ impl RodSolver {
             let c = [il0, -(il0 + il1), il1];
             for a in 0..3 {
                 self.add_grad(f, nodes[a], d * (k * c[a]));
-                for b in 0..=a {
-                    // Bending couples nodes through multiples of the identity: only the three
-                    // diagonal entries of each block are non-zero.
-                    let v = k * c[a] * c[b];
-                    self.add_identity_block(f, nodes[a], nodes[b], v);
-                }
             }
         }
         // Stretch.
@@ -535,17 +559,6 @@ impl RodSolver {
             }
         }
         e
-    }
-
-    /// Adds `v I` to block (a, b), a >= b (for a == b the same as [`Self::add_block_diag`]).
-    fn add_identity_block(&mut self, fixed: usize, a: usize, b: usize, v: f64) {
-        if a < fixed || b < fixed {
-            return;
-        }
-        let (ia, ib) = (3 * (a - fixed), 3 * (b - fixed));
-        for r in 0..3 {
-            self.hessian.add(ia + r, ib + r, v);
-        }
     }
 
     fn add_block_diag(&mut self, fixed: usize, a: usize, v: f64) {
