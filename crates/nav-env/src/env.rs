@@ -733,22 +733,63 @@ fn privileged<'a>(
     target: NodeId,
 ) -> PrivilegedView<'a> {
     let tip = p3(sim.tip_position(DeviceId::Guidewire));
+    let catheter = p3(sim.tip_position(DeviceId::Catheter));
     let d = sim.tip_direction(DeviceId::Guidewire);
     let ins = sim.state().insertion_mm;
+    let locate = |p: &Point3<f64>| {
+        if p.coords.iter().all(|c| c.is_finite()) {
+            route_node(graph, target, p)
+        } else {
+            graph.insertion()
+        }
+    };
     PrivilegedView {
         graph,
         target,
         wire_tip_mm: tip,
         wire_direction: Vector3::new(d.x, d.y, d.z),
-        wire_node: if tip.coords.iter().all(|c| c.is_finite()) {
-            graph.nearest_node(&tip)
-        } else {
-            graph.insertion()
-        },
+        wire_node: locate(&tip),
+        catheter_node: locate(&catheter),
+        wire_rotation_deg: sim.rotation_deg(DeviceId::Guidewire),
         wire_inserted_mm: ins[0],
         catheter_inserted_mm: ins[1],
     }
 }
+
+/// Where a device tip is, for the expert: the node whose vessel holds the tip most centrally
+/// (least distance from the node relative to its lumen radius), first among the nodes of the
+/// route from the insertion to `target` that hold it, then, if the tip is in none of the
+/// route's vessels, over the whole tree. Nearest nodes would not do: a side branch's first
+/// nodes lie inside its parent's lumen (the branch centerlines start on the parent's
+/// centerline), so a tip riding the arch's outer wall is nearer the left subclavian's first
+/// node than the arch's centerline, yet it is in the arch; and the absolute clearance would
+/// not either, since it keeps a tip already in a carotid's first centimetre in the wide arch.
+fn route_node(graph: &TreeGraph, target: NodeId, tip: &Point3<f64>) -> NodeId {
+    let depth = |id: NodeId| (graph.node(id).point_mm - tip).norm() / graph.node(id).radius_mm;
+    let mut best: Option<(NodeId, f64)> = None;
+    let mut n = Some(target);
+    while let Some(id) = n {
+        let d = depth(id);
+        if best.is_none_or(|(_, b)| d < b) {
+            best = Some((id, d));
+        }
+        n = graph.proximal(id);
+    }
+    match best {
+        Some((id, d))
+            if d * graph.node(id).radius_mm <= graph.node(id).radius_mm + ROUTE_TOLERANCE_MM =>
+        {
+            id
+        }
+        _ => (0..graph.len())
+            .min_by(|&a, &b| depth(a).total_cmp(&depth(b)).then(a.cmp(&b)))
+            .unwrap_or_else(|| graph.insertion()),
+    }
+}
+
+/// How far outside a route vessel's nominal radius a tip may be and still count as in it (the
+/// graph's 1 mm resampling and the tapering between its nodes), mm.
+const ROUTE_TOLERANCE_MM: f64 = 0.5;
 
 /// Drives the expert from the insertion to `node` and returns the snapshot once the wire tip is
 /// inside the node's sphere; if the expert cannot get there within the step budget, places the
@@ -806,30 +847,29 @@ fn make_start_state(
 /// Reusable buffers of `TreeGraph::within` (candidates, walk stack).
 type Scratch = (Vec<(NodeId, f64)>, Vec<(NodeId, NodeId, f64)>);
 
-/// The node nearest the 3-D tip among those within 30 mm along the tree of the previous truth
-/// node (a device moves along the vessels; near a bifurcation the Euclidean-nearest node can be
-/// in the other branch); the whole tree if the best local one is farther than its lumen radius
-/// plus 5 mm.
+/// The node whose vessel holds the 3-D tip most centrally (least distance relative to the
+/// lumen radius, the rule of [`route_node`]) among those within 30 mm along the tree of the
+/// previous truth node (a device moves along the vessels; near a bifurcation the
+/// Euclidean-nearest node can be in the other branch); the whole tree if the tip lies outside
+/// every local candidate's lumen (by more than 1 mm).
 fn follow_truth(
     g: &TreeGraph,
     previous: NodeId,
     tip: &Point3<f64>,
     scratch: &mut Scratch,
 ) -> NodeId {
+    let depth = |id: NodeId| (g.node(id).point_mm - tip).norm() / g.node(id).radius_mm;
     g.within(previous, 30.0, &mut scratch.0, &mut scratch.1);
     let best = scratch
         .0
         .iter()
         .map(|&(n, _)| n)
-        .min_by(|&a, &b| {
-            (g.node(a).point_mm - tip)
-                .norm_squared()
-                .total_cmp(&(g.node(b).point_mm - tip).norm_squared())
-                .then(a.cmp(&b))
-        })
+        .min_by(|&a, &b| depth(a).total_cmp(&depth(b)).then(a.cmp(&b)))
         .unwrap_or(previous);
-    if (g.node(best).point_mm - tip).norm() > g.node(best).radius_mm + 5.0 {
-        g.nearest_node(tip)
+    if (g.node(best).point_mm - tip).norm() > g.node(best).radius_mm + 1.0 {
+        (0..g.len())
+            .min_by(|&a, &b| depth(a).total_cmp(&depth(b)).then(a.cmp(&b)))
+            .unwrap_or(previous)
     } else {
         best
     }

@@ -1,17 +1,27 @@
 //! The privileged expert: a scripted controller that reads the 3-D state and the centerline
 //! route and drives both devices the way an operator would.
 //!
-//! * **Lead with the wire.** The guidewire advances; the catheter follows over it, staying
-//!   `catheter_lag_mm` behind the wire tip (it supports the wire at the junctions and never
-//!   overtakes it).
-//! * **Rotate the tip toward the next branch.** The target direction is the centerline
-//!   `lookahead_mm` ahead of the tip along the route. When the wire tip points away from it (its
-//!   angled tip is the only steering the devices have), the wire turns at full speed and advances
-//!   slowly; once aligned it advances at full speed. In wide vessels (the aorta) it keeps spinning
-//!   slowly while advancing, which stops the angled tip catching on the wall.
-//! * **Retract and re-rotate when stuck or lost.** If the tip has not progressed along the route
-//!   for `stuck_steps` steps, or it has entered a branch off the route, the wire is pulled back
-//!   (with the catheter behind it) by `retract_mm`, turning, and the approach is repeated.
+//! * **Lead with the wire.** The guidewire advances; the catheter follows over it, its tip kept
+//!   `catheter_lag_mm` behind the wire tip *along the route* (it supports the wire at the
+//!   junctions and never overtakes it).
+//! * **Pass side branches.** Where a branch *off* the route comes off within
+//!   `junction_zone_mm` (the left subclavian on the way round the arch), the wire turns its
+//!   angled tip away from that ostium before passing it; elsewhere in wide vessels (the aorta)
+//!   it keeps spinning slowly while advancing, which stops the angled tip catching on the wall.
+//! * **Engage the next branch by a systematic scan.** Where the route turns into a child branch
+//!   `engage_zone_mm` ahead (or the tip has just overshot that ostium), the expert positions the
+//!   tip at the ostium, sets the wire's rotation to one of `engage_angles` evenly spaced angles
+//!   and probes: first pushing forward from just before the ostium, then (the way an operator
+//!   engages a branch that leans back against the direction of travel, such as an arch vessel
+//!   seen from the groin) pulling back from just past it. The first probe that puts the tip
+//!   inside the branch, past the parent's wall, wins; a probe that overshoots, goes astray or
+//!   runs out of travel is abandoned for the next angle. Trying every angle instead of aiming by
+//!   the tip direction makes the manoeuvre independent of how the tip bends against the wall.
+//! * **Retract and re-rotate when stuck, buckling or lost.** If the tip has not progressed along
+//!   the route for `stuck_steps` steps, if the wire pushed in more than `slack_limit_mm` beyond
+//!   what the tip gained (the shaft is bowing or looping), or if the tip has left the route's
+//!   lumen into a side branch, the wire is pulled back (with the catheter behind it) by at least
+//!   `retract_mm`, turning, and the approach is repeated.
 //!
 //! It is the feasibility check of every task in our physics, the source of the start states of
 //! A2 and A3 and a baseline for the learned agents. It is deterministic: no randomness, fixed
@@ -27,17 +37,13 @@ use tsm::{NodeId, TreeGraph};
 pub struct ExpertConfig {
     /// Wire advance speed when aligned, as a fraction of the translation limit.
     pub advance: f32,
-    /// Wire advance while turning to align, fraction.
-    pub probe_advance: f32,
+    /// Wire speed while probing a branch or positioning for a probe, fraction.
+    pub probe_speed: f32,
     /// Spin while advancing in wide vessels, fraction of the rotation limit.
     pub spin: f32,
     /// Vessels at least this wide (radius, mm) count as wide.
     pub wide_radius_mm: f64,
-    /// How far ahead along the route the wire should point, mm.
-    pub lookahead_mm: f64,
-    /// Aligned when the angle between tip direction and target direction is below this, deg.
-    pub align_deg: f64,
-    /// Catheter tip distance behind the wire tip, mm.
+    /// Catheter tip distance behind the wire tip along the route, mm.
     pub catheter_lag_mm: f64,
     /// Steps without progress before retracting.
     pub stuck_steps: u32,
@@ -45,27 +51,41 @@ pub struct ExpertConfig {
     pub stuck_progress_mm: f64,
     /// How far to pull the wire back when stuck, mm.
     pub retract_mm: f64,
-    /// A bifurcation on the route closer than this ahead requires the tip to be aligned, mm.
+    /// Wire pushed in beyond the tip's progress along the route (shaft bowing), mm, before
+    /// pulling back.
+    pub slack_limit_mm: f64,
+    /// A side branch off the route closer than this ahead is passed with the tip turned away.
     pub junction_zone_mm: f64,
-    /// Steps of turning in place before advancing anyway.
-    pub max_turning_steps: u32,
+    /// The branch to enter is engaged once its ostium is this close ahead, mm.
+    pub engage_zone_mm: f64,
+    /// Wire rotations tried per probe direction (evenly spaced over a turn).
+    pub engage_angles: u32,
+    /// Wire travel of one probe, mm.
+    pub probe_travel_mm: f64,
+    /// Once the tip is in a branch, the catheter comes up to this distance behind it, mm.
+    pub secure_lag_mm: f64,
+    /// The wire creeps at probe speed until the tip is this far past an engaged entry, mm.
+    pub secure_depth_mm: f64,
 }
 
 impl Default for ExpertConfig {
     fn default() -> Self {
         Self {
             advance: 0.6,
-            probe_advance: 0.1,
+            probe_speed: 0.3,
             spin: 0.5,
             wide_radius_mm: 7.0,
-            lookahead_mm: 10.0,
-            align_deg: 35.0,
-            catheter_lag_mm: 40.0,
+            catheter_lag_mm: 30.0,
             stuck_steps: 12,
             stuck_progress_mm: 2.0,
             retract_mm: 15.0,
+            slack_limit_mm: 25.0,
             junction_zone_mm: 20.0,
-            max_turning_steps: 16,
+            engage_zone_mm: 8.0,
+            engage_angles: 8,
+            probe_travel_mm: 30.0,
+            secure_lag_mm: 8.0,
+            secure_depth_mm: 20.0,
         }
     }
 }
@@ -81,18 +101,59 @@ pub struct PrivilegedView<'a> {
     pub wire_tip_mm: Point3<f64>,
     /// Wire tip unit direction.
     pub wire_direction: Vector3<f64>,
-    /// Node nearest the wire tip (3-D truth).
+    /// Where the wire tip is: the route node holding it, or the node of the tree holding it
+    /// best when it has left the route's lumen (3-D truth).
     pub wire_node: NodeId,
+    /// Where the catheter tip is (same rule).
+    pub catheter_node: NodeId,
     /// Inserted length of the wire, mm.
     pub wire_inserted_mm: f64,
     /// Inserted length of the catheter, mm.
     pub catheter_inserted_mm: f64,
+    /// Proximal rotation of the wire, deg (unwrapped).
+    pub wire_rotation_deg: f64,
+}
+
+/// Where the route leaves a parent branch for a child branch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Junction {
+    /// The parent's node the child starts from.
+    ostium: NodeId,
+    /// The first route node in the child outside the parent's lumen: past it the tip is in.
+    entry: NodeId,
+}
+
+/// One step of the engage scan.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Probe {
+    /// Moving the tip to the probe's start depth.
+    Position { steps: u32 },
+    /// Turning the wire to the probe's angle.
+    Rotate { to_deg: f64, steps: u32 },
+    /// Pushing (or pulling) from `from_wire_mm` of wire insertion.
+    Go { from_wire_mm: f64 },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
     Approach,
-    Retract { until_wire_mm: f64 },
+    Retract {
+        until_wire_mm: f64,
+    },
+    /// The tip is in the branch: the wire holds while the catheter comes up behind it (to
+    /// within `secure_lag_mm`), so that pushing on does not bow the shaft out of the ostium.
+    Secure {
+        junction: Junction,
+        steps: u32,
+    },
+    /// The engage scan at `junction`: probe `attempt` (pushes first, then pulls) of twice
+    /// `engage_angles`, angles counted from `base_deg`.
+    Engage {
+        junction: Junction,
+        attempt: u32,
+        base_deg: f64,
+        probe: Probe,
+    },
 }
 
 /// The expert controller (one per episode or reset between episodes).
@@ -102,7 +163,13 @@ pub struct Expert {
     phase: Phase,
     history: Vec<f64>,
     retracts: u32,
-    turning: u32,
+    /// Least `wire inserted - tip depth` seen: the wire's natural excess over the centerline.
+    base_slack_mm: Option<f64>,
+    /// Tip depth along the route at the previous step.
+    last_progress_mm: Option<f64>,
+    /// The junction being scanned and the next probe to try there: a tip that falls back out
+    /// of a branch resumes the scan where it stopped instead of repeating the failed angle.
+    scan: Option<(Junction, u32)>,
 }
 
 impl Expert {
@@ -113,7 +180,9 @@ impl Expert {
             phase: Phase::Approach,
             history: Vec::new(),
             retracts: 0,
-            turning: 0,
+            base_slack_mm: None,
+            last_progress_mm: None,
+            scan: None,
         }
     }
 
@@ -122,10 +191,12 @@ impl Expert {
         self.phase = Phase::Approach;
         self.history.clear();
         self.retracts = 0;
-        self.turning = 0;
+        self.base_slack_mm = None;
+        self.last_progress_mm = None;
+        self.scan = None;
     }
 
-    /// How often it has retracted since the last reset.
+    /// How often it has retracted (or abandoned an engage scan) since the last reset.
     pub fn retracts(&self) -> u32 {
         self.retracts
     }
@@ -137,99 +208,377 @@ impl Expert {
         let g = view.graph;
         let on_route = g.is_ancestor(view.wire_node, view.target);
         let progress = g.depth_mm(view.wire_node);
+        let slack = view.wire_inserted_mm - progress;
+        // The baseline follows the least slack, but not a sudden drop: that is the localisation
+        // jumping ahead at a junction, not the wire straightening.
+        let steady = self
+            .last_progress_mm
+            .is_none_or(|p| (progress - p).abs() < 5.0);
+        let base = match self.base_slack_mm {
+            None => slack,
+            Some(b) if steady => b.min(slack),
+            Some(b) => b,
+        };
+        self.base_slack_mm = Some(base);
+        self.last_progress_mm = Some(progress);
+        let excess = (slack - base).max(0.0);
+        let mut catheter_override = None;
         let (wire, rotation) = match self.phase {
+            Phase::Secure { junction, steps } => {
+                let lead = g.depth_mm(view.wire_node) - g.depth_mm(view.catheter_node);
+                if !on_route || progress < g.depth_mm(junction.entry) {
+                    // Fell back out: resume the scan with the next probe.
+                    self.phase = Phase::Approach;
+                    (0.0, 0.0)
+                } else if lead <= c.secure_lag_mm
+                    || steps >= 40
+                    || view.wire_inserted_mm - view.catheter_inserted_mm < 10.0
+                {
+                    self.phase = Phase::Approach;
+                    self.history.clear();
+                    self.base_slack_mm = None;
+                    (0.0, 0.0)
+                } else {
+                    self.phase = Phase::Secure {
+                        junction,
+                        steps: steps + 1,
+                    };
+                    catheter_override = Some(c.probe_speed);
+                    (0.0, 0.0)
+                }
+            }
             Phase::Retract { until_wire_mm } => {
                 if view.wire_inserted_mm <= until_wire_mm {
                     self.phase = Phase::Approach;
                     self.history.clear();
-                    self.turning = 0;
                 }
                 (-0.5, 1.0)
             }
+            Phase::Engage {
+                junction,
+                attempt,
+                base_deg,
+                probe,
+            } => self.engage(view, junction, attempt, base_deg, probe),
             Phase::Approach => {
                 let window = c.stuck_steps as usize;
                 let stuck = self.history.len() > window
                     && progress - self.history[self.history.len() - 1 - window]
                         < c.stuck_progress_mm;
-                if !on_route || stuck {
+                let buckling = on_route && excess > c.slack_limit_mm;
+                let engage = if on_route {
+                    junction_ahead(g, view.target, view.wire_node, c.engage_zone_mm)
+                } else {
+                    passed_junction(g, view.target, view.wire_node, 2.0 * c.junction_zone_mm)
+                };
+                if let Some(junction) = engage {
+                    let attempt = match self.scan {
+                        Some((j, next)) if j == junction => next,
+                        _ => 0,
+                    };
+                    self.scan = Some((junction, attempt));
+                    self.phase = Phase::Engage {
+                        junction,
+                        attempt,
+                        base_deg: view.wire_rotation_deg,
+                        probe: Probe::Position { steps: 0 },
+                    };
+                    self.history.clear();
+                    (0.0, 0.0)
+                } else if !on_route || stuck || buckling {
                     self.retracts += 1;
+                    let pull = if buckling {
+                        c.retract_mm.max(excess)
+                    } else {
+                        c.retract_mm
+                    };
                     self.phase = Phase::Retract {
-                        until_wire_mm: (view.wire_inserted_mm - c.retract_mm).max(0.0),
+                        until_wire_mm: (view.wire_inserted_mm - pull).max(0.0),
                     };
                     self.history.clear();
                     (-0.5, 1.0)
                 } else {
-                    let ahead = self.point_ahead(view, c.lookahead_mm);
-                    let d = ahead - view.wire_tip_mm;
-                    let aligned = d.norm() < 1e-9
-                        || view.wire_direction.dot(&d.normalize())
-                            >= c.align_deg.to_radians().cos();
+                    let avoid =
+                        side_branch_ahead(g, view.target, view.wire_node, c.junction_zone_mm);
+                    let turned_away = avoid.is_none_or(|side| {
+                        view.wire_direction.dot(&side) <= -(10f64.to_radians().sin())
+                    });
+                    self.history.push(progress);
+                    if self.history.len() > 4 * window {
+                        self.history.remove(0);
+                    }
                     let wide = g.node(view.wire_node).radius_mm >= c.wide_radius_mm;
-                    let junction = self.junction_ahead(view, c.junction_zone_mm);
-                    if !junction || aligned || self.turning >= c.max_turning_steps {
-                        // Advance (counts for the stuck test).
-                        self.turning = 0;
-                        self.history.push(progress);
-                        if self.history.len() > 4 * window {
-                            self.history.remove(0);
-                        }
-                        let spin = if wide && !junction { c.spin } else { 0.0 };
-                        (c.advance, spin)
+                    // Just past an engaged ostium the tip is barely in: creep until it is well in.
+                    let creeping = self.scan.is_some_and(|(j, _)| {
+                        g.is_ancestor(j.entry, view.wire_node)
+                            && progress < g.depth_mm(j.entry) + c.secure_depth_mm
+                    });
+                    if !turned_away {
+                        // Turn the tip away from the side branch's ostium while creeping on.
+                        (c.probe_speed, 1.0)
+                    } else if creeping {
+                        (c.probe_speed, 0.0)
+                    } else if wide && avoid.is_none() {
+                        (c.advance, c.spin)
                     } else {
-                        // Turn in place until the tip points into the next branch.
-                        self.turning += 1;
-                        (c.probe_advance, 1.0)
+                        (c.advance, 0.0)
                     }
                 }
             }
         };
-        // The catheter follows `catheter_lag_mm` behind the wire tip, never ahead of it.
-        let lead = view.wire_inserted_mm - view.catheter_inserted_mm;
-        let catheter = if lead > c.catheter_lag_mm + 5.0 {
-            c.advance.max(wire)
-        } else if lead < 10.0 {
+        // The catheter tip follows `catheter_lag_mm` behind the wire tip along the route and
+        // never comes within 10 mm of it (inserted lengths: the wire must always lead).
+        let lead_mm = if g.is_ancestor(view.catheter_node, view.wire_node) {
+            g.depth_mm(view.wire_node) - g.depth_mm(view.catheter_node)
+        } else {
+            0.0
+        };
+        let inserted_lead = view.wire_inserted_mm - view.catheter_inserted_mm;
+        let catheter = if let Some(v) = catheter_override {
+            v
+        } else if inserted_lead < 10.0 || lead_mm < 0.5 * c.catheter_lag_mm {
             -0.5
+        } else if lead_mm > c.catheter_lag_mm + 5.0 && inserted_lead > 15.0 {
+            c.advance.max(wire)
         } else {
             0.0
         };
         [wire, rotation, catheter, 0.0]
     }
 
-    /// Whether, within `distance_mm` ahead of the tip, the route turns off its branch into a
-    /// child branch (a choice the tip must be pointed for; joining a parent is not a choice).
-    fn junction_ahead(&self, view: &PrivilegedView<'_>, distance_mm: f64) -> bool {
+    /// One step of the engage scan (see the module documentation): the wire's translation and
+    /// rotation, updating the phase.
+    fn engage(
+        &mut self,
+        view: &PrivilegedView<'_>,
+        junction: Junction,
+        attempt: u32,
+        base_deg: f64,
+        probe: Probe,
+    ) -> (f32, f32) {
+        let c = self.config;
         let g = view.graph;
-        let (lo, hi) = (
-            g.depth_mm(view.wire_node),
-            g.depth_mm(view.wire_node) + distance_mm,
-        );
-        let mut n = view.target;
-        while let Some(p) = g.proximal(n) {
-            let d = g.depth_mm(n);
-            if d < lo {
-                return false;
-            }
-            let (pn, nn) = (g.node(p), g.node(n));
-            let into_child = pn.branch != nn.branch && nn.arc_mm <= 1e-9;
-            if into_child && d <= hi && g.depth_mm(p) >= lo - 1.0 {
-                return true;
-            }
-            n = p;
+        let on_route = g.is_ancestor(view.wire_node, view.target);
+        let progress = g.depth_mm(view.wire_node);
+        let ostium = g.depth_mm(junction.ostium);
+        let entry = g.depth_mm(junction.entry);
+        if on_route && progress >= entry {
+            // In the branch, past the parent's wall: bring the catheter up, then carry on. The
+            // scan resumes after this probe if the tip falls back out.
+            self.scan = Some((junction, attempt + 1));
+            self.phase = Phase::Secure { junction, steps: 0 };
+            return (0.0, 0.0);
         }
-        false
+        let angles = c.engage_angles.max(1);
+        if attempt >= 2 * angles {
+            // Every angle failed both ways: pull well back and approach afresh (a new scan).
+            self.retracts += 1;
+            self.scan = None;
+            self.phase = Phase::Retract {
+                until_wire_mm: (view.wire_inserted_mm - 2.0 * c.retract_mm).max(0.0),
+            };
+            self.history.clear();
+            return (-0.5, 1.0);
+        }
+        let pushing = attempt < angles;
+        let set = |phase: &mut Phase, probe: Probe| {
+            *phase = Phase::Engage {
+                junction,
+                attempt,
+                base_deg,
+                probe,
+            }
+        };
+        let scan = &mut self.scan;
+        let mut next = |phase: &mut Phase| {
+            *scan = Some((junction, attempt + 1));
+            *phase = Phase::Engage {
+                junction,
+                attempt: attempt + 1,
+                base_deg,
+                probe: Probe::Position { steps: 0 },
+            }
+        };
+        // Where a probe starts: just before the ostium (push) or just past it (pull).
+        let start = if pushing {
+            ostium - 8.0
+        } else {
+            ostium + g.node(junction.ostium).radius_mm.min(15.0)
+        };
+        let speed = c.probe_speed;
+        match probe {
+            Probe::Position { steps } => {
+                if (progress - start).abs() <= 2.0 || steps >= 40 {
+                    let k = f64::from(attempt % angles);
+                    let to_deg = base_deg + k * 360.0 / f64::from(angles);
+                    set(&mut self.phase, Probe::Rotate { to_deg, steps: 0 });
+                    (0.0, 0.0)
+                } else {
+                    set(&mut self.phase, Probe::Position { steps: steps + 1 });
+                    (if progress < start { speed } else { -speed }, 0.0)
+                }
+            }
+            Probe::Rotate { to_deg, steps } => {
+                // 24 deg per step at the full rotation speed of the defaults.
+                let delta = to_deg - view.wire_rotation_deg;
+                if delta.abs() <= 3.0 || steps >= 20 {
+                    set(
+                        &mut self.phase,
+                        Probe::Go {
+                            from_wire_mm: view.wire_inserted_mm,
+                        },
+                    );
+                    (0.0, 0.0)
+                } else {
+                    set(
+                        &mut self.phase,
+                        Probe::Rotate {
+                            to_deg,
+                            steps: steps + 1,
+                        },
+                    );
+                    (0.0, (delta / 24.0).clamp(-1.0, 1.0) as f32)
+                }
+            }
+            Probe::Go { from_wire_mm } => {
+                let travelled = (view.wire_inserted_mm - from_wire_mm).abs();
+                let astray =
+                    !on_route && g.node(view.wire_node).branch != g.node(junction.ostium).branch;
+                let overshot =
+                    pushing && progress > ostium + 2.0 * g.node(junction.ostium).radius_mm;
+                let backed_off = !pushing && progress < ostium - 10.0;
+                if travelled >= c.probe_travel_mm || astray || overshot || backed_off {
+                    next(&mut self.phase);
+                    (0.0, 0.0)
+                } else {
+                    (if pushing { speed } else { -speed }, 0.0)
+                }
+            }
+        }
     }
+}
 
-    /// The route point `distance_mm` beyond the tip's node towards the target.
-    fn point_ahead(&self, view: &PrivilegedView<'_>, distance_mm: f64) -> Point3<f64> {
-        let g = view.graph;
-        let want = g.depth_mm(view.wire_node) + distance_mm;
-        let mut n = view.target;
-        while let Some(p) = g.proximal(n) {
-            if g.depth_mm(p) < want {
-                break;
-            }
-            n = p;
+/// The junction ahead where the route to `target` turns into a child branch, if its ostium is
+/// at most `distance_mm` ahead of `tip` (a node on the route).
+fn junction_ahead(
+    g: &TreeGraph,
+    target: NodeId,
+    tip: NodeId,
+    distance_mm: f64,
+) -> Option<Junction> {
+    let here = g.depth_mm(tip);
+    let mut found = None;
+    let mut n = target;
+    while let Some(p) = g.proximal(n) {
+        let dp = g.depth_mm(p);
+        if dp < here - 1.0 {
+            break;
         }
-        g.node(n).point_mm
+        let (pn, nn) = (g.node(p), g.node(n));
+        if dp <= here + distance_mm && pn.branch != nn.branch && nn.arc_mm <= 1e-9 {
+            found = junction(g, target, p, n);
+        }
+        n = p;
     }
+    found
+}
+
+/// The side direction (unit, perpendicular to the route) of the nearest branch off the route
+/// whose origin lies within `distance_mm` ahead of `tip` (a node on the route), or less than
+/// the parent's radius behind it: a side branch's centerline starts on its parent's, and its
+/// lumen leaves the parent's wall only a radius further on.
+fn side_branch_ahead(
+    g: &TreeGraph,
+    target: NodeId,
+    tip: NodeId,
+    distance_mm: f64,
+) -> Option<Vector3<f64>> {
+    let here = g.depth_mm(tip);
+    let (lo, hi) = (here - g.node(tip).radius_mm, here + distance_mm);
+    let mut found = None;
+    let mut n = target;
+    while let Some(p) = g.proximal(n) {
+        let dp = g.depth_mm(p);
+        if dp < lo {
+            break;
+        }
+        if let Some(side) = (dp <= hi).then(|| side_branch(g, p, n)).flatten() {
+            found = Some(side);
+        }
+        n = p;
+    }
+    found
+}
+
+/// If `tip` lies on the parent branch just past (within `distance_mm`) an ostium where the
+/// route to `target` turns into a child branch: that junction.
+fn passed_junction(
+    g: &TreeGraph,
+    target: NodeId,
+    tip: NodeId,
+    distance_mm: f64,
+) -> Option<Junction> {
+    let mut n = target;
+    while let Some(p) = g.proximal(n) {
+        let (pn, nn) = (g.node(p), g.node(n));
+        if pn.branch != nn.branch
+            && nn.arc_mm <= 1e-9
+            && g.node(tip).branch == pn.branch
+            && tip != p
+            && g.is_ancestor(p, tip)
+            && g.depth_mm(tip) - g.depth_mm(p) <= distance_mm
+        {
+            return junction(g, target, p, n);
+        }
+        n = p;
+    }
+    None
+}
+
+/// The junction where the route to `target` leaves parent node `ostium` for the child branch
+/// starting at `first` (a child's centerline starts on its parent's, so its first nodes lie
+/// inside the parent's lumen; the entry is where it leaves it).
+fn junction(g: &TreeGraph, target: NodeId, ostium: NodeId, first: NodeId) -> Option<Junction> {
+    let o = g.node(ostium);
+    // Route nodes of the child, from its first node on (collected target-first, then reversed).
+    let mut child = Vec::new();
+    let mut m = target;
+    while m != first {
+        if g.node(m).branch == g.node(first).branch {
+            child.push(m);
+        }
+        m = g.proximal(m)?;
+    }
+    child.push(first);
+    child.reverse();
+    let entry = child
+        .iter()
+        .copied()
+        .find(|&k| (g.node(k).point_mm - o.point_mm).norm() > o.radius_mm)
+        .unwrap_or(*child.last()?);
+    Some(Junction { ostium, entry })
+}
+
+/// The direction (unit, perpendicular to the route) in which a side branch leaves the route at
+/// node `p` (whose route successor is `next`), if one does.
+fn side_branch(g: &TreeGraph, p: NodeId, next: NodeId) -> Option<Vector3<f64>> {
+    let pn = g.node(p);
+    let tangent = (g.node(next).point_mm - pn.point_mm).try_normalize(1e-9)?;
+    for &(m, _) in g.neighbours(p) {
+        let mn = g.node(m);
+        if m == next || g.proximal(m) != Some(p) || mn.branch == pn.branch {
+            continue;
+        }
+        // A point about 10 mm into the side branch (its nodes are contiguous, in arc order).
+        let mut k = m;
+        while k + 1 < g.len() && g.node(k + 1).branch == mn.branch && g.node(k + 1).arc_mm <= 10.0 {
+            k += 1;
+        }
+        let out = g.node(k).point_mm - pn.point_mm;
+        let perp = out - tangent * out.dot(&tangent);
+        if let Some(side) = perp.try_normalize(1e-9) {
+            return Some(side);
+        }
+    }
+    None
 }

@@ -228,3 +228,21 @@ fn misuse_is_a_typed_error() {
         NavError::BadConfig { .. }
     ));
 }
+
+#[test]
+fn expert_reaches_the_left_common_carotid_round_the_arch() {
+    // A2L on patient-01: up the descending aorta past the left subclavian (tip turned away from
+    // its ostium) into the left common carotid, whose ostium leans back against the direction
+    // of travel and is engaged by the scan's pull-back probes.
+    let mut env = NavEnv::new(patient(), options(800)).unwrap();
+    let (_, outs) = drive(&mut env, Task::Sub(SubTask::A2L), 0, 800);
+    let last = outs.last().unwrap();
+    assert!(
+        last.info.success,
+        "A2L not reached in {} steps (remaining {:.1} mm, failure {:?})",
+        outs.len(),
+        last.info.remaining_path_mm,
+        last.info.failure
+    );
+    assert!(outs.iter().all(|o| o.info.failure.is_none()));
+}

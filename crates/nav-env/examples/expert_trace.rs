@@ -1,0 +1,66 @@
+//! Prints one expert-driven episode step by step (a diagnostic for tuning the expert):
+//! `cargo run --release -p nav-env --example expert_trace -- TASK ANATOMY.json [SEED] [--hm]`.
+
+use nav_env::{EnvOptions, Expert, Mode, NavEnv, Task};
+use rod_sim::DeviceId;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (task, anatomy) = match (args.first(), args.get(1)) {
+        (Some(t), Some(a)) => (t.as_str(), a.as_str()),
+        _ => return Err("usage: expert_trace TASK ANATOMY.json [SEED] [--hm]".into()),
+    };
+    let seed: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let task: Task = Task::all()
+        .into_iter()
+        .find(|t| t.name() == task)
+        .ok_or("unknown task")?;
+    let tree = vessel_tree::VesselTree::load(anatomy)?;
+    let mut options = EnvOptions::evaluation();
+    options.mode = Mode::Hm;
+    let mut env = NavEnv::new(tree, options.clone())?;
+    let mut expert = Expert::new(options.expert);
+    env.reset(task, seed)?;
+    for _ in 0..options.limits.max_steps {
+        let a = env.act_expert(&mut expert)?;
+        let out = env.step(&a)?;
+        let g = env.graph().clone();
+        let sim = env.simulator().ok_or("no sim")?;
+        let t = g.node(out.info.truth_node);
+        let tip = sim.tip_position(DeviceId::Guidewire);
+        let dir = sim.tip_direction(DeviceId::Guidewire);
+        let ins = sim.state().insertion_mm;
+        println!(
+            "{:4} a=[{:5.2} {:5.2} {:5.2}] truth={}:{:.0} r={:.1} stage={} rem={:.0} ins=[{:.0} {:.0}] rot={:.0} tip=({:.1},{:.1},{:.1}) dir=({:.2},{:.2},{:.2}) f={:.2} st={:?} retr={}",
+            out.info.step,
+            a[0],
+            a[1],
+            a[2],
+            g.branch_name(t.branch),
+            t.arc_mm,
+            t.radius_mm,
+            out.info.decision.stage,
+            out.info.remaining_path_mm,
+            ins[0],
+            ins[1],
+            sim.rotation_deg(DeviceId::Guidewire),
+            tip.x,
+            tip.y,
+            tip.z,
+            dir.x,
+            dir.y,
+            dir.z,
+            out.info.wall_force_n,
+            out.info.solver_status,
+            expert.retracts()
+        );
+        if out.terminated || out.truncated {
+            println!(
+                "end: success={} failure={:?}",
+                out.info.success, out.info.failure
+            );
+            break;
+        }
+    }
+    Ok(())
+}
