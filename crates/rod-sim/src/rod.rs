@@ -302,7 +302,11 @@ impl RodSolver {
         for e in 1..n - 1 {
             let t = (x[e + 1] - x[e]).normalized_or(t_prev);
             u = parallel_transport(u, t_prev, t);
-            u = (u - t * t.dot(u)).normalized_or(t.any_perpendicular());
+            // Transport is a rotation, so u stays a unit normal up to rounding; re-orthonormalise
+            // every 16 edges only (a square root and a division per edge saved).
+            if e % 16 == 0 {
+                u = (u - t * t.dot(u)).normalized_or(t.any_perpendicular());
+            }
             self.frame.push(u);
             self.tangents.push(t);
             t_prev = t;
