@@ -6,7 +6,7 @@
 //! E(x) = sum_j K_j/2 |D_j(x) - b_j|^2                  bending (D_j = e_j/l_j - e_{j-1}/l_{j-1})
 //!      + sum_e k_e/2 (|e_e| - l_e)^2                   stretch (stiff penalty: near-inextensible)
 //!      + sum_i m_i/2 |x_i - xbar_i|^2                  proximal regulariser (m/h^2 folded in)
-//!      + sum_i k_c/2 max(0, |P_i (x_i - c_i)| - rho_i)^2   lumen wall (one cylinder or ball per node)
+//!      + sum_i B(rho_i - |P_i (x_i - c_i)|)            lumen wall: log barrier, one cylinder or ball per node
 //!      + sum_i mu N_i f_eps(|T_i (x_i - xhat_i)|)      lagged Coulomb friction (Huber-smoothed)
 //!      - sum_i F_i . x_i                               external loads
 //! ```
@@ -16,9 +16,13 @@
 //! the previous curve at the same arc length, so the regulariser damps lateral jumps without
 //! dragging material along the path).
 //! The bending target `b_j` (rest curvature, expressed in the twist-free Bishop frame carried from
-//! the clamp and rotated by each device's proximal rotation), the lumen cylinders `(c_i, P_i,
-//! rho_i)` and the friction tangent planes `T_i` are lagged: recomputed from the current iterate
-//! at the start of every Newton iteration and frozen during its line search. Within an iteration
+//! the clamp and rotated by each device's proximal rotation) and the friction tangent planes `T_i`
+//! are lagged: recomputed from the current iterate at the start of every Newton iteration and
+//! frozen during its line search. The lumen cylinders `(c_i, P_i, rho_i)` are lagged too, but a
+//! node's cylinder is re-queried only once the node has moved more than
+//! [`SolverParams::requery_distance_mm`] from where it was last queried (all at the first
+//! iteration): the cylinder is a first-order wall model around its query point, and re-querying
+//! every iteration let nodes flip between neighbouring pieces. Within an iteration
 //! the energy is therefore convex-or-projected, C1, and piecewise C2, and each Newton step solves a
 //! banded SPD system (half bandwidth 8) with [`BandedMatrix`].
 //!
