@@ -15,8 +15,6 @@ pub struct BandedMatrix {
     /// After [`BandedMatrix::cholesky_in_place`]: `1 / L[i][i]` (one division per row instead of
     /// one per entry; divisions are what the factorisation's dependency chain waits on).
     inv_diag: Vec<f64>,
-    /// After the factorisation: leading exact zeros of each band row of `L` (0 where unknown).
-    lead: Vec<usize>,
 }
 
 /// Why a factorisation failed.
@@ -34,7 +32,6 @@ impl BandedMatrix {
             w,
             data: vec![0.0; n * (w + 1)],
             inv_diag: Vec::new(),
-            lead: Vec::new(),
         }
     }
 
@@ -53,7 +50,6 @@ impl BandedMatrix {
         self.data.clear();
         self.data.extend_from_slice(&other.data);
         self.inv_diag.clear();
-        self.lead.clear();
     }
 
     /// Dimension.
@@ -150,32 +146,23 @@ impl BandedMatrix {
         let stride = w + 1;
         self.inv_diag.clear();
         self.inv_diag.resize(n, 0.0);
-        self.lead.clear();
-        self.lead.resize(n, 0);
         for i in 0..n {
             if w == 8 && i >= 8 {
                 // The rod's case (3 unknowns per node, bending stencil of 3 nodes): a fixed-width
-                // row the compiler unrolls. Same operations in the same order as the loop below,
-                // except that products with the row's leading zeros are skipped: Cholesky fills
-                // in only to the right of a row's first non-zero, so those entries of L are exact
-                // zeros (the rod's rows have two: the next-but-one node couples through bending
-                // alone, a multiple of the identity).
+                // row the compiler unrolls. Same operations in the same order as the loop below.
                 let (before, rest) = self.data.split_at_mut(i * 9);
                 let row_i: &mut [f64; 9] = (&mut rest[..9]).try_into().expect("row of 9");
-                let lead_i = row_i[..8].iter().take_while(|v| **v == 0.0).count();
-                self.lead[i] = lead_i;
-                for jj in lead_i..8 {
+                for jj in 0..8 {
                     let j = i - 8 + jj;
                     let row_j = &before[j * 9..j * 9 + 9];
                     let mut sum = row_i[jj];
-                    let t0 = lead_i.max((jj + self.lead[j]).saturating_sub(8));
-                    for t in t0..jj {
+                    for t in 0..jj {
                         sum -= row_i[t] * row_j[8 - jj + t];
                     }
                     row_i[jj] = sum * self.inv_diag[j];
                 }
                 let mut sum = row_i[8];
-                for t in lead_i..8 {
+                for t in 0..8 {
                     sum -= row_i[t] * row_i[t];
                 }
                 if sum.is_nan() || sum <= 0.0 || !sum.is_finite() {
@@ -223,8 +210,7 @@ impl BandedMatrix {
         let (n, w) = (self.n, self.w);
         let stride = w + 1;
         for i in 0..n {
-            // Leading zeros of the row (known after the factorisation) contribute nothing.
-            let k0 = (i + self.lead[i]).saturating_sub(w);
+            let k0 = i.saturating_sub(w);
             let row = &self.data[i * stride..(i + 1) * stride];
             let mut sum = b[i];
             for (l, x) in row[k0 + w - i..w].iter().zip(&b[k0..i]) {
@@ -237,7 +223,7 @@ impl BandedMatrix {
         for i in (0..n).rev() {
             let xi = b[i] * self.inv_diag[i];
             b[i] = xi;
-            let k0 = (i + self.lead[i]).saturating_sub(w);
+            let k0 = i.saturating_sub(w);
             let row = &self.data[i * stride..(i + 1) * stride];
             for (bk, l) in b[k0..i].iter_mut().zip(&row[k0 + w - i..w]) {
                 *bk -= l * xi;
