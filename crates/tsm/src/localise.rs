@@ -240,10 +240,19 @@ impl Localiser {
     ) -> (NodeId, f64) {
         let mut best = (self.current.unwrap_or(0), f64::INFINITY);
         for (n, moved_mm) in candidates {
-            let mut cost = dist2(&self.projected[n], &tracked[0])
+            // A fit term is the squared 2-D distance plus a steep penalty for lying outside
+            // the node's lumen radius: a tip riding the wall of the 25 mm wide arch is 12 mm
+            // from the arch's centerline but inside the arch, while the first nodes of a side
+            // branch (which start on that centerline and run up to the wall) are nearer in
+            // absolute terms yet do not hold it.
+            let g = &self.graph;
+            let rel = |m: NodeId, p: &[f64; 2]| {
+                let d = dist(&self.projected[m], p);
+                d * d + OUTSIDE_PENALTY * (d - g.node(m).radius_mm).max(0.0).powi(2)
+            };
+            let mut cost = rel(n, &tracked[0])
                 + self.config.trailing_weight
-                    * (dist2(&self.projected[self.back1[n]], &tracked[1])
-                        + dist2(&self.projected[self.back2[n]], &tracked[2]));
+                    * (rel(self.back1[n], &tracked[1]) + rel(self.back2[n], &tracked[2]));
             cost += self.config.motion_cost_per_mm * moved_mm;
             // Ties resolve to the lower node index, so results do not depend on search order.
             if cost < best.1 || (cost == best.1 && n < best.0) {
@@ -253,6 +262,9 @@ impl Localiser {
         best
     }
 }
+
+/// Weight of the squared distance outside a node's lumen radius in a fit term.
+const OUTSIDE_PENALTY: f64 = 10.0;
 
 fn dist2(a: &[f64; 2], b: &[f64; 2]) -> f64 {
     (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)
