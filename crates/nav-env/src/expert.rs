@@ -167,6 +167,8 @@ pub struct Expert {
     base_slack_mm: Option<f64>,
     /// Tip depth along the route at the previous step.
     last_progress_mm: Option<f64>,
+    /// Least `catheter inserted - catheter tip depth` seen (the catheter's own slack).
+    base_catheter_slack_mm: Option<f64>,
     /// The junction being scanned and the next probe to try there: a tip that falls back out
     /// of a branch resumes the scan where it stopped instead of repeating the failed angle.
     scan: Option<(Junction, u32)>,
@@ -182,6 +184,7 @@ impl Expert {
             retracts: 0,
             base_slack_mm: None,
             last_progress_mm: None,
+            base_catheter_slack_mm: None,
             scan: None,
         }
     }
@@ -193,6 +196,7 @@ impl Expert {
         self.retracts = 0;
         self.base_slack_mm = None;
         self.last_progress_mm = None;
+        self.base_catheter_slack_mm = None;
         self.scan = None;
     }
 
@@ -231,12 +235,11 @@ impl Expert {
                     self.phase = Phase::Approach;
                     (0.0, 0.0)
                 } else if lead <= c.secure_lag_mm
-                    || steps >= 40
+                    || steps >= 15
                     || view.wire_inserted_mm - view.catheter_inserted_mm < 10.0
                 {
                     self.phase = Phase::Approach;
                     self.history.clear();
-                    self.base_slack_mm = None;
                     (0.0, 0.0)
                 } else {
                     self.phase = Phase::Secure {
@@ -334,7 +337,16 @@ impl Expert {
             0.0
         };
         let inserted_lead = view.wire_inserted_mm - view.catheter_inserted_mm;
-        let catheter = if let Some(v) = catheter_override {
+        // The catheter may bow too (pushed against a tip that does not move): pull it back.
+        let catheter_slack = view.catheter_inserted_mm - g.depth_mm(view.catheter_node);
+        let catheter_base = self
+            .base_catheter_slack_mm
+            .map_or(catheter_slack, |b| b.min(catheter_slack));
+        self.base_catheter_slack_mm = Some(catheter_base);
+        let catheter_bowing = catheter_slack - catheter_base > c.slack_limit_mm;
+        let catheter = if catheter_bowing {
+            -0.5
+        } else if let Some(v) = catheter_override {
             v
         } else if inserted_lead < 10.0 || lead_mm < 0.5 * c.catheter_lag_mm {
             -0.5
