@@ -42,12 +42,16 @@ pub struct SolverParams {
     pub max_iterations: u32,
     /// Convergence: largest node displacement of the last Newton step, mm.
     pub tolerance_mm: f64,
-    /// Convergence, alternatively: the Newton decrement `-g . d` of the last (full) step, N mm
-    /// (twice the energy decrease its quadratic model predicted), below this while that step
-    /// moved no node more than [`SolverParams::decrement_max_step_mm`]. Displacement alone is a
-    /// poor test here: a long shaft in a wide vessel has modes so soft that a negligible energy
-    /// and force imbalance still moves nodes by tenths of a millimetre per iteration. 0 disables.
-    pub decrement_tolerance_n_mm: f64,
+    /// Convergence, alternatively: the Newton decrement `-g . d` of the last (full) step (twice
+    /// the energy decrease its quadratic model predicted) below this fraction of the problem's
+    /// bending scale `max_j EI_j / lbar_j` (N mm), while that step moved no node more than
+    /// [`SolverParams::decrement_max_step_mm`]. Displacement alone is a poor test here: a long
+    /// shaft in a wide vessel has modes so soft that a negligible energy and force imbalance
+    /// still moves nodes by tenths of a millimetre per iteration. The scale makes the test
+    /// stiffness-independent: an absolute 1e-3 N mm, fine for the realistic devices, stopped
+    /// the 220x softer paper wire of scenario (b) so early that its tip lagged 2.3 mm behind
+    /// the converged solution after 45 steps (3e-7 of the scale: 0.11 mm). 0 disables.
+    pub decrement_tolerance: f64,
     /// Largest node displacement of the last step for the decrement test to count, mm (bounds
     /// what a soft mode may still owe when the solve stops on the decrement).
     pub decrement_max_step_mm: f64,
@@ -81,7 +85,7 @@ impl Default for SolverParams {
         SolverParams {
             max_iterations: 12,
             tolerance_mm: 1e-2,
-            decrement_tolerance_n_mm: 1e-3,
+            decrement_tolerance: 3e-7,
             decrement_max_step_mm: 0.1,
             barrier_stiffness_n_per_mm2: 2.0,
             barrier_distance_mm: 0.1,
@@ -625,6 +629,8 @@ impl RodSolver {
         }
         let m = 3 * (n - p.fixed);
         self.precompute(p, n);
+        let bending_scale = self.bend_k.iter().fold(0.0f64, |m, &k| m.max(k));
+        let decrement_tolerance = p.params.decrement_tolerance * bending_scale;
         let mut status = SolveStatus::IterationLimit;
         let mut iterations = 0;
         let mut energy = 0.0;
@@ -752,7 +758,7 @@ impl RodSolver {
             let decrement = -slope / scale;
             if alpha >= 0.5 * scale
                 && (max_disp * alpha < p.params.tolerance_mm
-                    || (decrement < p.params.decrement_tolerance_n_mm
+                    || (decrement < decrement_tolerance
                         && max_disp * alpha < p.params.decrement_max_step_mm))
             {
                 status = SolveStatus::Converged;

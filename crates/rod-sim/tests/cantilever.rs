@@ -34,7 +34,7 @@ fn cantilever(n: usize, load_n: f64) -> (V3, SolveStatus, u32) {
         tolerance_mm: 1e-7,
         // Beam-theory accuracy: the default decrement test (1e-3 N mm) is looser than this
         // problem's whole energy at the small load; 1e-12 N mm is converged to rounding.
-        decrement_tolerance_n_mm: 1e-12,
+        decrement_tolerance: 1e-12,
         max_step_mm: 20.0,
         ..SolverParams::default()
     };

@@ -65,7 +65,7 @@ fn setup() -> Setup {
     let params = SolverParams {
         max_iterations: 300,
         tolerance_mm: 1e-8,
-        decrement_tolerance_n_mm: 0.0,
+        decrement_tolerance: 0.0,
         barrier_distance_mm: 0.005,
         max_step_mm: 2.0,
         ..SolverParams::default()
