@@ -241,14 +241,17 @@ impl Agent for PolicyAgent {
 
 /// The expert, or the agents of one task loaded from a directory.
 enum ControllerBox {
-    Expert(Expert),
+    // Boxed: the expert's scan state makes it ten times the size of the agents' variant.
+    Expert(Box<Expert>),
     Agents(Hierarchy<Box<dyn Agent>>),
 }
 
 impl ControllerBox {
     fn new(agents: &str, mode: ModeArg, task: Task) -> anyhow::Result<Self> {
         if agents == "expert" {
-            return Ok(Self::Expert(Expert::new(EnvOptions::evaluation().expert)));
+            return Ok(Self::Expert(Box::new(Expert::new(
+                EnvOptions::evaluation().expert,
+            ))));
         }
         let dir = Path::new(agents);
         if !dir.is_dir() {
@@ -283,7 +286,7 @@ impl ControllerBox {
 
     fn run(&mut self, env: &mut NavEnv, task: Task, seed: u64) -> anyhow::Result<EpisodeRecord> {
         let mut c = match self {
-            Self::Expert(e) => Controller::Expert(e),
+            Self::Expert(e) => Controller::Expert(e.as_mut()),
             Self::Agents(h) => Controller::Agents(h),
         };
         Ok(run_episode(env, task, seed, &mut c)?)
