@@ -765,26 +765,27 @@ fn privileged<'a>(
 /// node than the arch's centerline, yet it is in the arch; and the absolute clearance would
 /// not either, since it keeps a tip already in a carotid's first centimetre in the wide arch.
 fn route_node(graph: &TreeGraph, target: NodeId, tip: &Point3<f64>) -> NodeId {
-    let depth = |id: NodeId| (graph.node(id).point_mm - tip).norm() / graph.node(id).radius_mm;
-    let mut best: Option<(NodeId, f64)> = None;
-    let mut n = Some(target);
-    while let Some(id) = n {
-        let d = depth(id);
-        if best.is_none_or(|(_, b)| d < b) {
-            best = Some((id, d));
-        }
-        n = graph.proximal(id);
-    }
-    match best {
-        Some((id, d))
-            if d * graph.node(id).radius_mm <= graph.node(id).radius_mm + ROUTE_TOLERANCE_MM =>
+    let route = std::iter::successors(Some(target), |&n| graph.proximal(n));
+    match most_central(graph, route, tip) {
+        Some(id)
+            if (graph.node(id).point_mm - tip).norm()
+                <= graph.node(id).radius_mm + ROUTE_TOLERANCE_MM =>
         {
             id
         }
-        _ => (0..graph.len())
-            .min_by(|&a, &b| depth(a).total_cmp(&depth(b)).then(a.cmp(&b)))
-            .unwrap_or_else(|| graph.insertion()),
+        _ => most_central(graph, 0..graph.len(), tip).unwrap_or_else(|| graph.insertion()),
     }
+}
+
+/// Of `nodes`, the one whose vessel holds `tip` most centrally: least distance relative to
+/// the node's lumen radius (ties: the lower node index).
+fn most_central(
+    graph: &TreeGraph,
+    nodes: impl Iterator<Item = NodeId>,
+    tip: &Point3<f64>,
+) -> Option<NodeId> {
+    let depth = |id: NodeId| (graph.node(id).point_mm - tip).norm() / graph.node(id).radius_mm;
+    nodes.min_by(|&a, &b| depth(a).total_cmp(&depth(b)).then(a.cmp(&b)))
 }
 
 /// How far outside a route vessel's nominal radius a tip may be and still count as in it (the
@@ -858,18 +859,10 @@ fn follow_truth(
     tip: &Point3<f64>,
     scratch: &mut Scratch,
 ) -> NodeId {
-    let depth = |id: NodeId| (g.node(id).point_mm - tip).norm() / g.node(id).radius_mm;
     g.within(previous, 30.0, &mut scratch.0, &mut scratch.1);
-    let best = scratch
-        .0
-        .iter()
-        .map(|&(n, _)| n)
-        .min_by(|&a, &b| depth(a).total_cmp(&depth(b)).then(a.cmp(&b)))
-        .unwrap_or(previous);
+    let best = most_central(g, scratch.0.iter().map(|&(n, _)| n), tip).unwrap_or(previous);
     if (g.node(best).point_mm - tip).norm() > g.node(best).radius_mm + 1.0 {
-        (0..g.len())
-            .min_by(|&a, &b| depth(a).total_cmp(&depth(b)).then(a.cmp(&b)))
-            .unwrap_or(previous)
+        most_central(g, 0..g.len(), tip).unwrap_or(previous)
     } else {
         best
     }

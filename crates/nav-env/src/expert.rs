@@ -470,8 +470,20 @@ impl Expert {
     }
 }
 
+/// The route to `target` walked back towards the insertion, as (node, its successor) pairs.
+fn route_steps(g: &TreeGraph, target: NodeId) -> impl Iterator<Item = (NodeId, NodeId)> + '_ {
+    std::iter::successors(Some(target), |&n| g.proximal(n))
+        .filter_map(move |n| g.proximal(n).map(|p| (p, n)))
+}
+
+/// Whether the route step `p -> n` turns off `p`'s branch into a child branch (joining a parent
+/// is not a choice the tip must be pointed for).
+fn enters_child(g: &TreeGraph, p: NodeId, n: NodeId) -> bool {
+    g.node(p).branch != g.node(n).branch && g.node(n).arc_mm <= 1e-9
+}
+
 /// The junction ahead where the route to `target` turns into a child branch, if its ostium is
-/// at most `distance_mm` ahead of `tip` (a node on the route).
+/// at most `distance_mm` ahead of `tip` (a node on the route); the nearest one wins.
 fn junction_ahead(
     g: &TreeGraph,
     target: NodeId,
@@ -479,20 +491,11 @@ fn junction_ahead(
     distance_mm: f64,
 ) -> Option<Junction> {
     let here = g.depth_mm(tip);
-    let mut found = None;
-    let mut n = target;
-    while let Some(p) = g.proximal(n) {
-        let dp = g.depth_mm(p);
-        if dp < here - 1.0 {
-            break;
-        }
-        let (pn, nn) = (g.node(p), g.node(n));
-        if dp <= here + distance_mm && pn.branch != nn.branch && nn.arc_mm <= 1e-9 {
-            found = junction(g, target, p, n);
-        }
-        n = p;
-    }
-    found
+    route_steps(g, target)
+        .take_while(|&(p, _)| g.depth_mm(p) >= here - 1.0)
+        .filter(|&(p, n)| g.depth_mm(p) <= here + distance_mm && enters_child(g, p, n))
+        .last()
+        .and_then(|(p, n)| junction(g, target, p, n))
 }
 
 /// The side direction (unit, perpendicular to the route) of the nearest branch off the route
@@ -507,19 +510,11 @@ fn side_branch_ahead(
 ) -> Option<Vector3<f64>> {
     let here = g.depth_mm(tip);
     let (lo, hi) = (here - g.node(tip).radius_mm, here + distance_mm);
-    let mut found = None;
-    let mut n = target;
-    while let Some(p) = g.proximal(n) {
-        let dp = g.depth_mm(p);
-        if dp < lo {
-            break;
-        }
-        if let Some(side) = (dp <= hi).then(|| side_branch(g, p, n)).flatten() {
-            found = Some(side);
-        }
-        n = p;
-    }
-    found
+    route_steps(g, target)
+        .take_while(|&(p, _)| g.depth_mm(p) >= lo)
+        .filter(|&(p, _)| g.depth_mm(p) <= hi)
+        .filter_map(|(p, n)| side_branch(g, p, n))
+        .last()
 }
 
 /// If `tip` lies on the parent branch just past (within `distance_mm`) an ostium where the
@@ -530,21 +525,14 @@ fn passed_junction(
     tip: NodeId,
     distance_mm: f64,
 ) -> Option<Junction> {
-    let mut n = target;
-    while let Some(p) = g.proximal(n) {
-        let (pn, nn) = (g.node(p), g.node(n));
-        if pn.branch != nn.branch
-            && nn.arc_mm <= 1e-9
-            && g.node(tip).branch == pn.branch
+    let (p, n) = route_steps(g, target).find(|&(p, n)| {
+        enters_child(g, p, n)
+            && g.node(tip).branch == g.node(p).branch
             && tip != p
             && g.is_ancestor(p, tip)
             && g.depth_mm(tip) - g.depth_mm(p) <= distance_mm
-        {
-            return junction(g, target, p, n);
-        }
-        n = p;
-    }
-    None
+    })?;
+    junction(g, target, p, n)
 }
 
 /// The junction where the route to `target` leaves parent node `ostium` for the child branch
