@@ -260,7 +260,10 @@ enum Pending {
 #[derive(Debug)]
 pub struct SimMarlin {
     cfg: SimConfig,
-    rng: ChaCha8Rng,
+    // One stream per fault kind: how many lines a run sends depends on host timing (resends,
+    // keep-alives), and a shared stream would let that timing reshuffle which faults fire.
+    corrupt_rng: ChaCha8Rng,
+    drop_ok_rng: ChaCha8Rng,
     rx: VecDeque<u8>,
     line_buf: Vec<u8>,
     emergency_buf: Vec<u8>,
@@ -287,12 +290,19 @@ pub struct SimMarlin {
     log: SimLog,
 }
 
+fn fault_stream(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(stream);
+    rng
+}
+
 impl SimMarlin {
     /// A freshly booted board at position 0 (it prints `start`).
     pub fn new(cfg: SimConfig) -> SimMarlin {
         let n = cfg.axes.len();
         let mut s = SimMarlin {
-            rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            corrupt_rng: fault_stream(cfg.seed, 0),
+            drop_ok_rng: fault_stream(cfg.seed, 1),
             rx: VecDeque::new(),
             line_buf: Vec::new(),
             emergency_buf: Vec::new(),
@@ -415,7 +425,9 @@ impl SimMarlin {
 
     fn emit_ok(&mut self) {
         if self.cfg.faults.drop_ok_probability > 0.0
-            && self.rng.random_bool(self.cfg.faults.drop_ok_probability)
+            && self
+                .drop_ok_rng
+                .random_bool(self.cfg.faults.drop_ok_probability)
         {
             self.log.dropped_oks += 1;
             return;
@@ -534,12 +546,12 @@ impl SimMarlin {
             self.log.raw_lines_received += 1;
             if self.cfg.faults.corrupt_line_probability > 0.0
                 && self
-                    .rng
+                    .corrupt_rng
                     .random_bool(self.cfg.faults.corrupt_line_probability)
             {
-                let i = self.rng.random_range(0..raw.len());
+                let i = self.corrupt_rng.random_range(0..raw.len());
                 loop {
-                    let x: u8 = self.rng.random_range(1..=255);
+                    let x: u8 = self.corrupt_rng.random_range(1..=255);
                     let c = raw[i] ^ x;
                     if c != b'\n' && c != b'\r' && c != 0 {
                         raw[i] = c;

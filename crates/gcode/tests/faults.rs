@@ -93,7 +93,7 @@ fn corrupted_lines_and_dropped_oks_in_memory() {
 
 #[test]
 fn corrupted_lines_and_dropped_oks_over_pty() {
-    exactly_once(Link::Pty, 13);
+    exactly_once(Link::Pty, 17);
 }
 
 /// Steps at the control rate until the driver fails; returns the error and when it came.
