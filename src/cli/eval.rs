@@ -92,6 +92,9 @@ struct RunArgs {
     /// Step limit per episode (default: the study's 1500).
     #[arg(long)]
     max_steps: Option<u32>,
+    /// Device preset name (realistic, paper) or a device TOML file.
+    #[arg(long, default_value = "realistic")]
+    devices: String,
     /// Print the JSON report instead of the Markdown table.
     #[arg(long)]
     json: bool,
@@ -108,6 +111,9 @@ struct Report {
     format: String,
     agents: String,
     mode: ModeArg,
+    /// The device set's name (reports before this field count as the default preset's).
+    #[serde(default = "default_devices")]
+    devices: String,
     seed: u64,
     episodes_per_task: u32,
     max_steps: u32,
@@ -116,6 +122,10 @@ struct Report {
 }
 
 const REPORT_FORMAT: &str = "hmmarl-eval-1";
+
+fn default_devices() -> String {
+    "realistic".to_owned()
+}
 
 /// Runs `hmmarl eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -149,6 +159,7 @@ fn evaluate(args: RunArgs) -> anyhow::Result<()> {
         bail!("--episodes must be at least 1");
     }
     let mut options = EnvOptions::evaluation();
+    options.devices = super::sim::load_devices(&args.devices)?;
     options.mode = match args.mode {
         ModeArg::Hm => Mode::Hm,
         ModeArg::Sa => Mode::Sa,
@@ -180,6 +191,7 @@ fn evaluate(args: RunArgs) -> anyhow::Result<()> {
         format: REPORT_FORMAT.to_owned(),
         agents: args.agents.clone(),
         mode: args.mode,
+        devices: args.devices.clone(),
         seed: args.seed,
         episodes_per_task: args.episodes,
         max_steps: options.limits.max_steps,

@@ -71,7 +71,8 @@ pub fn run(args: Args) -> Result<()> {
     }
 }
 
-fn load_devices(spec: &str) -> Result<DeviceSet> {
+/// A device preset name or a device TOML file.
+pub(crate) fn load_devices(spec: &str) -> Result<DeviceSet> {
     if let Some(set) = DeviceSet::preset(spec) {
         return Ok(set);
     }

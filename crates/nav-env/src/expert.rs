@@ -17,6 +17,9 @@
 //!   inside the branch, past the parent's wall, wins; a probe that overshoots, goes astray or
 //!   runs out of travel is abandoned for the next angle. Trying every angle instead of aiming by
 //!   the tip direction makes the manoeuvre independent of how the tip bends against the wall.
+//!   Pushing probes, and the push on until the tip is `secure_depth_mm` in, go at full speed
+//!   (`push_probe_speed`): pushed slowly, the wire's bend at the ostium bows out into the
+//!   parent's wide lumen and drags the tip back out before it is held by the branch's wall.
 //! * **Retract and re-rotate when stuck, buckling or lost.** If the tip has not progressed along
 //!   the route for `stuck_steps` steps, if the wire pushed in more than `slack_limit_mm` beyond
 //!   what the tip gained (the shaft is bowing or looping), or if the tip has left the route's
@@ -62,9 +65,16 @@ pub struct ExpertConfig {
     pub engage_angles: u32,
     /// Wire travel of one probe, mm.
     pub probe_travel_mm: f64,
+    /// Wire speed of a pushing probe and of the creep just past an engaged entry (pulls probe
+    /// at `probe_speed`). Full speed: a slow push at an ostium bows the wire's bend out into
+    /// the parent and drags the tip back out (see the README, "Expert").
+    pub push_probe_speed: f32,
+    /// A pushing probe starts this far before the ostium, mm.
+    pub push_start_mm: f64,
     /// Once the tip is in a branch, the catheter comes up to this distance behind it, mm.
     pub secure_lag_mm: f64,
-    /// The wire creeps at probe speed until the tip is this far past an engaged entry, mm.
+    /// The wire keeps pushing at `push_probe_speed` until the tip is this far past an engaged
+    /// entry, mm.
     pub secure_depth_mm: f64,
 }
 
@@ -84,6 +94,8 @@ impl Default for ExpertConfig {
             engage_zone_mm: 8.0,
             engage_angles: 8,
             probe_travel_mm: 30.0,
+            push_probe_speed: 1.0,
+            push_start_mm: 12.0,
             secure_lag_mm: 8.0,
             secure_depth_mm: 20.0,
         }
@@ -320,7 +332,7 @@ impl Expert {
                         // Turn the tip away from the side branch's ostium while creeping on.
                         (c.probe_speed, 1.0)
                     } else if creeping {
-                        (c.probe_speed, 0.0)
+                        (c.push_probe_speed, 0.0)
                     } else if wide && avoid.is_none() {
                         (c.advance, c.spin)
                     } else {
@@ -413,11 +425,15 @@ impl Expert {
         };
         // Where a probe starts: just before the ostium (push) or just past it (pull).
         let start = if pushing {
-            ostium - 8.0
+            ostium - c.push_start_mm
         } else {
             ostium + g.node(junction.ostium).radius_mm.min(15.0)
         };
-        let speed = c.probe_speed;
+        let speed = if pushing {
+            c.push_probe_speed
+        } else {
+            c.probe_speed
+        };
         match probe {
             Probe::Position { steps } => {
                 if (progress - start).abs() <= 2.0 || steps >= 40 {

@@ -246,3 +246,37 @@ fn expert_reaches_the_left_common_carotid_round_the_arch() {
     );
     assert!(outs.iter().all(|o| o.info.failure.is_none()));
 }
+
+#[test]
+fn expert_reaches_the_right_common_carotid_through_the_bct() {
+    // A2R on patient-01: the brachiocephalic trunk leaves the top of the arch; its mouth is
+    // engaged by the scan's full-speed pushing probes (a slow push lets the wire's bend bow out
+    // into the arch and drag the tip back out, see the README).
+    let mut env = NavEnv::new(patient(), options(800)).unwrap();
+    let (_, outs) = drive(&mut env, Task::Sub(SubTask::A2R), 0, 800);
+    let last = outs.last().unwrap();
+    assert!(
+        last.info.success,
+        "A2R not reached in {} steps (remaining {:.1} mm, failure {:?})",
+        outs.len(),
+        last.info.remaining_path_mm,
+        last.info.failure
+    );
+    assert!(outs.iter().all(|o| o.info.failure.is_none()));
+}
+
+#[test]
+fn expert_runs_the_whole_right_long_task_with_the_tsm() {
+    // A123R on patient-01: femoral access to the right internal carotid, three sub-tasks
+    // chained by the TSM.
+    let mut env = NavEnv::new(patient(), options(1500)).unwrap();
+    let (_, outs) = drive(&mut env, Task::A123R, 0, 1500);
+    let last = outs.last().unwrap();
+    assert!(
+        last.info.success,
+        "A123R not reached in {} steps (remaining {:.1} mm, failure {:?})",
+        outs.len(),
+        last.info.remaining_path_mm,
+        last.info.failure
+    );
+}
