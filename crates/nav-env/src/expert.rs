@@ -89,7 +89,7 @@ impl Default for ExpertConfig {
             stuck_steps: 12,
             stuck_progress_mm: 2.0,
             retract_mm: 15.0,
-            slack_limit_mm: 25.0,
+            slack_limit_mm: 60.0,
             junction_zone_mm: 20.0,
             engage_zone_mm: 8.0,
             engage_angles: 8,
