@@ -2,12 +2,26 @@
 //! points (tip, 2 mm and 4 mm behind it along the guidewire) and the anatomy projected with the
 //! same C-arm geometry.
 //!
-//! A single projected point is ambiguous wherever branches overlap in the image (the arch and the
-//! origins of the supra-aortic vessels do in most views). Two things resolve it:
-//! * the trailing points: a candidate node is scored together with the nodes 2 mm and 4 mm back
-//!   towards the insertion, so a tip in the brachiocephalic trunk and a tip in the arch next to
-//!   it, which project to nearly the same pixel, differ in where the wire behind them is;
-//! * continuity: between two control steps a tip can only move a bounded distance *along the
+//! A single projected point is ambiguous wherever vessels overlap in the image. The arch and
+//! the mouths of the supra-aortic vessels overlap in every view *and in 3-D*: a side branch's
+//! centerline starts on its parent's centerline, so its first centimetre or so lies inside the
+//! parent's lumen, and a tip at the arch wall next to an ostium sits in both tubes' images at
+//! once (and, seen end-on, projects onto the branch's centerline while being millimetres away
+//! from it in depth). Three rules resolve it:
+//! * **fit relative to the lumen**: a node's fit is the 2-D distance of the tracked point from
+//!   the node's projection *divided by the node's lumen radius* (a tip 10 mm off the 25 mm wide
+//!   arch's centerline is well inside the arch; 10 mm off a carotid's is outside it), summed over
+//!   the tip and, weighted, the two trailing points at the nodes 2 mm and 4 mm back;
+//! * **stay in the vessel that holds the tip**: while the tracked tip lies inside the projected
+//!   lumen (radius + `leave_margin_mm`) of the best-fitting node of the *vessel* the tip was in,
+//!   the localisation stays in that vessel; only once the tip has left it are the other vessels
+//!   in reach considered (a tip is in a side branch once it is past the parent's wall, the
+//!   criterion the expert's probes use too). A vessel is a chain of branches joined end to end
+//!   (iliacs, aorta, arch; a common carotid with its internal and external carotid); a branch
+//!   that leaves its parent part-way along (the brachiocephalic trunk, the left common carotid
+//!   and the left subclavian off the arch) is a vessel of its own. The margin keeps 0.5 mm of
+//!   tracking noise at a lumen's edge from flipping the vessel;
+//! * **continuity**: between two control steps a tip can only move a bounded distance *along the
 //!   vessels*, so only nodes within `search_radius_mm` of the previous localisation are
 //!   candidates, and moving costs a little (ties stay put).
 //!
@@ -43,12 +57,24 @@ pub struct LocaliserConfig {
     pub search_radius_mm: f64,
     /// Spacing of the tracked points along the wire, mm (2 mm in the study).
     pub point_spacing_mm: f64,
-    /// Weight of the two trailing points relative to the tip in the cost.
+    /// Weight of the two trailing points relative to the tip in the cost. Default 0: with the
+    /// radius-relative fit and the vessel rule they did not change the agreement with the 3-D
+    /// truth on expert-driven arch episodes (and cost 0.5 points on A2R), since the wire behind
+    /// a tip at an ostium lies in the parent either way.
     pub trailing_weight: f64,
-    /// Cost per mm moved along the tree (mm^2 per mm), so equal fits keep the old place.
+    /// Cost per mm moved along the tree (in units of the radius-relative fit), so equal fits
+    /// keep the old place.
     pub motion_cost_per_mm: f64,
     /// If the best local candidate's tip residual exceeds this (mm), search the whole tree.
     pub relocalise_mm: f64,
+    /// How far (mm) the tracked tip must lie outside the projected lumen of the vessel it was in
+    /// before other vessels are considered (hysteresis against tracking noise at the edge).
+    pub leave_margin_mm: f64,
+    /// How far along the tree (mm) the other vessels are looked for once the tip has left the
+    /// one it was in. Wider than `search_radius_mm`: the localisation has stayed at the
+    /// parent's node nearest the tip while the tip went up to ~20 mm into a branch whose mouth
+    /// overlaps the parent's lumen.
+    pub leave_search_mm: f64,
 }
 
 impl Default for LocaliserConfig {
@@ -56,9 +82,11 @@ impl Default for LocaliserConfig {
         Self {
             search_radius_mm: 20.0,
             point_spacing_mm: 2.0,
-            trailing_weight: 0.5,
-            motion_cost_per_mm: 0.5,
+            trailing_weight: 0.0,
+            motion_cost_per_mm: 0.001,
             relocalise_mm: 25.0,
+            leave_margin_mm: 1.0,
+            leave_search_mm: 50.0,
         }
     }
 }
@@ -101,6 +129,18 @@ impl LocaliserConfig {
             self.relocalise_mm,
             self.relocalise_mm > 0.0,
             "must be positive",
+        )?;
+        check(
+            "leave_margin_mm",
+            self.leave_margin_mm,
+            self.leave_margin_mm >= 0.0,
+            "must be >= 0",
+        )?;
+        check(
+            "leave_search_mm",
+            self.leave_search_mm,
+            self.leave_search_mm > 0.0,
+            "must be positive",
         )
     }
 }
@@ -124,6 +164,8 @@ pub struct Localiser {
     projected: Vec<[f64; 2]>,
     back1: Vec<NodeId>,
     back2: Vec<NodeId>,
+    /// Vessel of each node (see [`Localiser::vessels`]).
+    vessel: Vec<usize>,
     current: Option<NodeId>,
     candidates: Vec<(NodeId, f64)>,
     stack: Vec<(NodeId, NodeId, f64)>,
@@ -148,12 +190,14 @@ impl Localiser {
         let back2 = (0..graph.len())
             .map(|n| graph.walk_proximal(n, 2.0 * config.point_spacing_mm))
             .collect();
+        let vessel = Self::vessels(&graph);
         Ok(Self {
             graph,
             config,
             projected,
             back1,
             back2,
+            vessel,
             current: None,
             candidates: Vec::new(),
             stack: Vec::new(),
@@ -191,46 +235,133 @@ impl Localiser {
         self.current
     }
 
+    /// The vessel of every node (same order as the graph's nodes), as an id: the smallest
+    /// branch index of the vessel. A vessel is a chain of branches joined end to end (a link
+    /// between the end node of one branch and the end node of another: the aorta from the iliacs
+    /// to the ascending aorta, a common carotid with its internal and external carotid); a
+    /// branch that leaves its parent part-way along (the supra-aortic vessels off the arch) is a
+    /// vessel of its own. The localiser stays in a vessel while it holds the tracked tip; a
+    /// truth that wants the same notion of "in a branch" can use these ids too.
+    pub fn vessels(graph: &TreeGraph) -> Vec<usize> {
+        let nodes = graph.nodes();
+        let is_end = |i: NodeId| {
+            i == 0
+                || i + 1 == nodes.len()
+                || nodes[i - 1].branch != nodes[i].branch
+                || nodes[i + 1].branch != nodes[i].branch
+        };
+        let branches = nodes.iter().map(|n| n.branch + 1).max().unwrap_or(0);
+        let mut root: Vec<usize> = (0..branches).collect();
+        fn find(root: &[usize], mut b: usize) -> usize {
+            while root[b] != b {
+                b = root[b];
+            }
+            b
+        }
+        for i in 0..nodes.len() {
+            for &(m, _) in graph.neighbours(i) {
+                if nodes[m].branch != nodes[i].branch && is_end(i) && is_end(m) {
+                    let (a, b) = (find(&root, nodes[i].branch), find(&root, nodes[m].branch));
+                    // The smaller index becomes the root, so ids do not depend on link order.
+                    let (lo, hi) = (a.min(b), a.max(b));
+                    root[hi] = lo;
+                }
+            }
+        }
+        nodes.iter().map(|n| find(&root, n.branch)).collect()
+    }
+
+    /// The vessel id of a node (see [`Localiser::vessels`]).
+    pub fn vessel(&self, node: NodeId) -> usize {
+        self.vessel[node]
+    }
+
     /// Localises from the three tracked points `[tip, tip - 2 mm, tip - 4 mm]`.
     pub fn update(&mut self, tracked: &[[f64; 2]; 3]) -> Localisation {
-        let best = match self.current {
-            Some(previous) => {
-                let mut candidates = std::mem::take(&mut self.candidates);
+        let Some(previous) = self.current else {
+            return self.global(tracked);
+        };
+        let mut candidates = std::mem::take(&mut self.candidates);
+        self.graph.within(
+            previous,
+            self.config.search_radius_mm,
+            &mut candidates,
+            &mut self.stack,
+        );
+        let vessel = self.vessel[previous];
+        // `previous` itself is a candidate, so the vessel it is in always has one.
+        let held = self.best_of(
+            candidates
+                .iter()
+                .copied()
+                .filter(|&(n, _)| self.vessel[n] == vessel),
+            tracked,
+        );
+        let outside_mm =
+            dist(&self.projected[held.0], &tracked[0]) - self.graph.node(held.0).radius_mm;
+        let wire_mm = dist(&tracked[0], &tracked[2]);
+        let best = if outside_mm <= self.config.leave_margin_mm {
+            if wire_mm < FORESHORTENED * self.run_mm(held.0) {
+                // The wire's last 4 mm look much shorter than the held vessel's there: the wire
+                // runs along the viewing axis, which the vessel does not. Another vessel in
+                // reach that holds the tip and is seen as foreshortened as the wire explains the
+                // image better (a branch seen end-on, which never leaves its parent's image).
                 self.graph.within(
                     previous,
-                    self.config.search_radius_mm,
+                    self.config.leave_search_mm,
                     &mut candidates,
                     &mut self.stack,
                 );
-                let best = self.best_of(candidates.iter().copied(), tracked);
-                self.candidates = candidates;
-                let residual = dist(&self.projected[best.0], &tracked[0]);
-                if residual > self.config.relocalise_mm {
-                    let global = self.best_of((0..self.graph.len()).map(|n| (n, 0.0)), tracked);
-                    Localisation {
-                        node: global.0,
-                        residual: dist(&self.projected[global.0], &tracked[0]),
-                        relocalised: true,
-                    }
-                } else {
-                    Localisation {
-                        node: best.0,
-                        residual,
-                        relocalised: false,
-                    }
-                }
+                let end_on = self.best_of(
+                    candidates.iter().copied().filter(|&(n, _)| {
+                        self.vessel[n] != vessel
+                            && self.run_mm(n) < FORESHORTENED * self.run_mm(held.0)
+                            && (self.run_mm(n) - wire_mm).abs() <= RUN_TOLERANCE_MM
+                            && dist(&self.projected[n], &tracked[0]) <= self.graph.node(n).radius_mm
+                    }),
+                    tracked,
+                );
+                if end_on.1.is_finite() { end_on } else { held }
+            } else {
+                held
             }
-            None => {
-                let global = self.best_of((0..self.graph.len()).map(|n| (n, 0.0)), tracked);
-                Localisation {
-                    node: global.0,
-                    residual: dist(&self.projected[global.0], &tracked[0]),
-                    relocalised: true,
-                }
-            }
+        } else {
+            self.graph.within(
+                previous,
+                self.config.leave_search_mm,
+                &mut candidates,
+                &mut self.stack,
+            );
+            self.best_of(candidates.iter().copied(), tracked)
         };
-        self.current = Some(best.node);
-        best
+        self.candidates = candidates;
+        let residual = dist(&self.projected[best.0], &tracked[0]);
+        if residual > self.config.relocalise_mm {
+            return self.global(tracked);
+        }
+        self.current = Some(best.0);
+        Localisation {
+            node: best.0,
+            residual,
+            relocalised: false,
+        }
+    }
+
+    /// Length of the image of the 4 mm of centerline behind `node` (shorter than 4 mm where
+    /// the vessel runs out of the image plane).
+    fn run_mm(&self, node: NodeId) -> f64 {
+        dist(&self.projected[node], &self.projected[self.back2[node]])
+    }
+
+    /// The best fit over the whole tree (no continuity).
+    fn global(&mut self, tracked: &[[f64; 2]; 3]) -> Localisation {
+        let (node, _) = self.best_of((0..self.graph.len()).map(|n| (n, 0.0)), tracked);
+        self.current = Some(node);
+        Localisation {
+            node,
+            residual: dist(&self.projected[node], &tracked[0]),
+            relocalised: true,
+        }
     }
 
     fn best_of(
@@ -240,20 +371,17 @@ impl Localiser {
     ) -> (NodeId, f64) {
         let mut best = (self.current.unwrap_or(0), f64::INFINITY);
         for (n, moved_mm) in candidates {
-            // A fit term is the squared 2-D distance plus a steep penalty for lying outside
-            // the node's lumen radius: a tip riding the wall of the 25 mm wide arch is 12 mm
+            // Fits relative to the lumen: a tip riding the wall of the 25 mm wide arch is 12 mm
             // from the arch's centerline but inside the arch, while the first nodes of a side
             // branch (which start on that centerline and run up to the wall) are nearer in
             // absolute terms yet do not hold it.
-            let g = &self.graph;
             let rel = |m: NodeId, p: &[f64; 2]| {
-                let d = dist(&self.projected[m], p);
-                d * d + OUTSIDE_PENALTY * (d - g.node(m).radius_mm).max(0.0).powi(2)
+                dist(&self.projected[m], p) / self.graph.node(m).radius_mm
             };
-            let mut cost = rel(n, &tracked[0])
+            let cost = rel(n, &tracked[0])
                 + self.config.trailing_weight
-                    * (rel(self.back1[n], &tracked[1]) + rel(self.back2[n], &tracked[2]));
-            cost += self.config.motion_cost_per_mm * moved_mm;
+                    * (rel(self.back1[n], &tracked[1]) + rel(self.back2[n], &tracked[2]))
+                + self.config.motion_cost_per_mm * moved_mm;
             // Ties resolve to the lower node index, so results do not depend on search order.
             if cost < best.1 || (cost == best.1 && n < best.0) {
                 best = (n, cost);
@@ -263,8 +391,12 @@ impl Localiser {
     }
 }
 
-/// Weight of the squared distance outside a node's lumen radius in a fit term.
-const OUTSIDE_PENALTY: f64 = 10.0;
+/// The wire's image (or a vessel's) counts as foreshortened against a vessel when its last 4 mm
+/// look shorter than this fraction of the vessel's 4 mm there.
+const FORESHORTENED: f64 = 0.35;
+
+/// How closely (mm) an end-on vessel's 4 mm image must match the wire's to explain it.
+const RUN_TOLERANCE_MM: f64 = 1.0;
 
 fn dist2(a: &[f64; 2], b: &[f64; 2]) -> f64 {
     (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)

@@ -1,5 +1,7 @@
-//! Localisation from tracked 2-D points: exact on clean tracking, robust to noise, and held on
-//! the right branch by continuity where branches overlap in the image.
+//! Localisation from tracked 2-D points: exact on clean tracking except in a side branch's mouth,
+//! where it stays in the parent until the tip's image has left the parent's; robust to noise;
+//! held on the right branch by continuity where branches overlap in the image; hysteresis at a
+//! vessel's edge both ways; branches seen end-on entered from the wire's foreshortening.
 
 mod common;
 
@@ -9,7 +11,7 @@ use common::{frontal, normal, test_parts, test_tree};
 use nalgebra::Point3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use tsm::{Localiser, LocaliserConfig, NodeId, TreeGraph};
+use tsm::{Localisation, Localiser, LocaliserConfig, NodeId, TreeGraph, TsmError};
 
 /// Tracked points of a wire whose tip is at `node`, offset sideways by `offset` in the image.
 fn tracked(g: &TreeGraph, node: NodeId, offset: [f64; 2]) -> [[f64; 2]; 3] {
@@ -34,23 +36,161 @@ fn route(g: &TreeGraph, target: NodeId) -> Vec<NodeId> {
     r
 }
 
+/// Whether `l` is the vessel rule's answer for a tip at `truth` in the mouth of a side branch:
+/// a node of the vessel the branch leaves (not the branch's own) whose projected lumen, widened
+/// by the leave margin and `slack_mm` (tracking noise), still holds the tip's image, and at most
+/// `max_mm` along the tree from the tip.
+fn held_by_parent(g: &TreeGraph, l: NodeId, truth: NodeId, slack_mm: f64, max_mm: f64) -> bool {
+    let vessels = Localiser::vessels(g);
+    let margin = LocaliserConfig::default().leave_margin_mm;
+    let (pl, pt) = (
+        frontal(&g.node(l).point_mm),
+        frontal(&g.node(truth).point_mm),
+    );
+    let image_mm = ((pl[0] - pt[0]).powi(2) + (pl[1] - pt[1]).powi(2)).sqrt();
+    let first = g.node_at(g.branch_name(g.node(truth).branch), 0.0).unwrap();
+    let Some(joint) = g.proximal(first) else {
+        return false;
+    };
+    vessels[l] != vessels[truth]
+        && vessels[l] == vessels[joint]
+        && image_mm <= g.node(l).radius_mm + margin + slack_mm
+        && g.distance_mm(l, truth) <= max_mm
+}
+
 #[test]
 fn clean_tracking_follows_the_route_exactly() {
     let g = Arc::new(TreeGraph::new(&test_tree(), 1.0).unwrap());
     let mut loc = Localiser::new(g.clone(), &frontal, LocaliserConfig::default()).unwrap();
     loc.reset(Some(g.insertion())).unwrap();
     let target = g.node_at("rica", 60.0).unwrap();
+    let rcca = g.branch_id("rcca").unwrap();
+    let (mut in_mouth, mut expected, mut entered) = (0, 0, false);
     // Advance 3 nodes (~3 mm) per step, as a tip would at ~25 mm/s.
     for &n in route(&g, target).iter().step_by(3) {
         let l = loc.update(&tracked(&g, n, [0.0, 0.0]));
-        // Junction nodes can coincide (aorta top = arch start): equal up to 1 um along the tree.
-        assert!(
-            g.distance_mm(l.node, n) < 1e-3,
-            "at {} {}",
-            g.branch_name(g.node(n).branch),
-            g.node(n).arc_mm
-        );
         assert!(!l.relocalised);
+        // rcca node `a` mm in is at z = 302 + a, 2 + a mm above the arch's centerline.
+        if g.node(n).branch == rcca && 2.0 + g.node(n).arc_mm <= 12.0 + 1.0 {
+            expected += 1;
+        }
+        // Junction nodes can coincide (aorta top = arch start): equal up to 1 um along the tree.
+        if g.distance_mm(l.node, n) < 1e-3 {
+            entered |= g.node(n).branch == rcca;
+            continue;
+        }
+        // The only exception: the rcca's first 13 mm rise inside the arch's image (radius 12 +
+        // 1 mm margin), where the localisation stays at the arch node under the tip, and never
+        // after the tip has been localised in the rcca.
+        let at = format!("{} {}", g.branch_name(g.node(n).branch), g.node(n).arc_mm);
+        assert!(!entered, "lost the rcca at {at}");
+        assert_eq!(g.node(n).branch, rcca, "off at {at}");
+        assert!(held_by_parent(&g, l.node, n, 0.0, 13.0), "at {at}");
+        assert_eq!(g.branch_name(g.node(l.node).branch), "arch");
+        in_mouth += 1;
+    }
+    assert!(entered);
+    // Exactly the steps whose tip lies inside the arch's image (radius 12 mm + 1 mm margin).
+    assert!(expected >= 3);
+    assert_eq!(in_mouth, expected);
+}
+
+#[test]
+fn the_vessel_holding_the_tip_is_kept_both_ways_under_noise() {
+    // A tip that probes the rcca's mouth (up to 10 mm in, inside the arch's image) from the arch
+    // stays in the arch; pushed 30 mm in it is in the rcca, and pulled back to 2 mm in (inside
+    // the rcca's image, now) it stays in the rcca: hysteresis, not a flip at every step.
+    let g = Arc::new(TreeGraph::new(&test_tree(), 1.0).unwrap());
+    let mut loc = Localiser::new(g.clone(), &frontal, LocaliserConfig::default()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let arch = g.branch_id("arch").unwrap();
+    let rcca = g.branch_id("rcca").unwrap();
+    let mut noisy = |n: NodeId| {
+        let mut t = tracked(&g, n, [0.0, 0.0]);
+        for p in &mut t {
+            p[0] += 0.5 * normal(&mut rng);
+            p[1] += 0.5 * normal(&mut rng);
+        }
+        t
+    };
+    loc.reset(Some(g.node_at("arch", 10.0).unwrap())).unwrap();
+    for step in 0..60 {
+        let into = 5.0 + 5.0 * (step as f64 * 0.7).sin();
+        let l = loc.update(&noisy(g.node_at("rcca", into).unwrap()));
+        assert_eq!(g.node(l.node).branch, arch, "step {step}, {into:.1} mm in");
+    }
+    for into in [15.0, 20.0, 25.0, 30.0] {
+        loc.update(&noisy(g.node_at("rcca", into).unwrap()));
+    }
+    for step in 0..60 {
+        let into = 2.0 + 2.0 * (step as f64 * 0.7).sin();
+        let l = loc.update(&noisy(g.node_at("rcca", into).unwrap()));
+        assert_eq!(g.node(l.node).branch, rcca, "step {step}, {into:.1} mm in");
+    }
+    // Out along the arch, 20 mm past the take-off: the rcca no longer holds the tip.
+    let mut last = None;
+    for arc in [24.0, 28.0, 32.0, 36.0, 40.0] {
+        last = Some(loc.update(&noisy(g.node_at("arch", arc).unwrap())));
+    }
+    let l: Localisation = last.unwrap();
+    assert_eq!(g.node(l.node).branch, arch);
+    assert!((g.node(l.node).arc_mm - 40.0).abs() <= 3.0);
+}
+
+#[test]
+fn vessels_are_branches_joined_end_to_end() {
+    let g = TreeGraph::new(&test_tree(), 1.0).unwrap();
+    let v = Localiser::vessels(&g);
+    let of = |name: &str| v[g.node_at(name, 1.0).unwrap()];
+    // The arch continues the aorta; the carotids' internal and external branches continue them.
+    assert_eq!(of("aorta"), of("arch"));
+    assert_eq!(of("rcca"), of("rica"));
+    assert_eq!(of("rcca"), of("reca"));
+    // Branches leaving the arch part-way along are vessels of their own.
+    let ids = [of("aorta"), of("rcca"), of("lcca"), of("lsa")];
+    for i in 0..ids.len() {
+        for j in i + 1..ids.len() {
+            assert_ne!(ids[i], ids[j]);
+        }
+    }
+    // Every node of a branch has its branch's vessel, and ids are the vessel's first branch.
+    for (n, node) in g.nodes().iter().enumerate() {
+        assert_eq!(v[n], v[g.node_at(g.branch_name(node.branch), 0.0).unwrap()]);
+        assert!(v[n] <= node.branch);
+    }
+    assert_eq!(of("aorta"), 0);
+}
+
+#[test]
+fn bad_configurations_are_named() {
+    let g = Arc::new(TreeGraph::new(&test_tree(), 1.0).unwrap());
+    for (field, config) in [
+        (
+            "leave_margin_mm",
+            LocaliserConfig {
+                leave_margin_mm: -1.0,
+                ..LocaliserConfig::default()
+            },
+        ),
+        (
+            "leave_search_mm",
+            LocaliserConfig {
+                leave_search_mm: f64::NAN,
+                ..LocaliserConfig::default()
+            },
+        ),
+        (
+            "search_radius_mm",
+            LocaliserConfig {
+                search_radius_mm: 0.0,
+                ..LocaliserConfig::default()
+            },
+        ),
+    ] {
+        match Localiser::new(g.clone(), &frontal, config) {
+            Err(TsmError::BadConfig { field: f, .. }) => assert_eq!(f, field),
+            other => panic!("{field}: {other:?}"),
+        }
     }
 }
 
@@ -71,12 +211,16 @@ fn noisy_tracking_stays_within_a_few_mm_of_the_truth() {
             }
             let l = loc.update(&t);
             steps += 1;
-            if g.distance_mm(l.node, n) <= 3.0 {
+            // In a side branch's mouth the localisation is the parent's node under the tip
+            // (1.5 mm of slack: three sigma of the noise) until the tip's image leaves the
+            // parent's.
+            if g.distance_mm(l.node, n) <= 3.0 || held_by_parent(&g, l.node, n, 1.5, 15.0) {
                 close += 1;
             }
         }
-        // The lsa runs along the viewing direction: only the trailing points and continuity
-        // place the tip in it, so allow its final few steps to be off by more.
+        // The lsa runs along the viewing direction: every lsa node projects onto one point, so
+        // the image cannot say how deep in it the tip is (the localisation enters it from the
+        // wire's foreshortening and then stays put); allow its final steps to be off by more.
         let needed = if target_branch == "lsa" { 0.9 } else { 0.99 };
         assert!(
             close as f64 >= needed * steps as f64,
@@ -112,10 +256,13 @@ fn continuity_keeps_the_branch_where_projections_overlap() {
     let mut loc = Localiser::new(g.clone(), &frontal, LocaliserConfig::default()).unwrap();
     loc.reset(Some(g.insertion())).unwrap();
     let target = g.node_at("rcca", 90.0).unwrap();
+    let ghost = g.branch_id("ghost").unwrap();
     for &n in route(&g, target).iter().step_by(3) {
         let l = loc.update(&tracked(&g, n, [0.0, 0.0]));
-        assert!(g.distance_mm(l.node, n) < 1e-3);
+        assert_ne!(g.node(l.node).branch, ghost);
+        assert!(g.distance_mm(l.node, n) < 1e-3 || held_by_parent(&g, l.node, n, 0.0, 13.0));
     }
+    assert!(g.distance_mm(loc.current().unwrap(), target) < 1e-3);
 }
 
 #[test]
