@@ -1,0 +1,230 @@
+//! Localisation against the 3-D truth on expert-driven episodes, step by step (a diagnostic for
+//! tuning the TSM's localiser):
+//!
+//! ```sh
+//! cargo run --release -p nav-env --example loc_trace -- \
+//!     [--task A2L]... [--anatomy patient-01]... [--episodes 5] [--seed 0] [--noise 0.5] \
+//!     [--steps] [--dump FILE]
+//! ```
+//!
+//! Per task it prints the agreement pooled over steps (as `hmmarl eval` does), how many of the
+//! disagreeing steps had the 3-D tip inside the localised node's lumen anyway, the agreement
+//! under a wider criterion ("holds": agreement, or the 3-D tip inside the lumen, radius + 0.5 mm,
+//! of a node within max(5 mm, radius) along the tree of the localised node: the vessel named
+//! holds the tip there, as both the arch and a branch do in the branch's mouth), and the most
+//! frequent (truth branch -> localised branch) confusions. `--steps` adds one line per step:
+//! truth node, localised node, the 3-D tip's distance to each relative to its lumen radius, and
+//! their distance along the tree. `--dump FILE` writes the graph (with the C-arm projection of
+//! every node) and every step's tracked points, truth node, 3-D tip and localised node, one
+//! record a line (`G anatomy id branch arc radius proximal u v x y z`, `E anatomy seed task
+//! first_node`, `S step u0 v0 u1 v1 u2 v2 truth x y z localised`), for replaying localisers
+//! offline. Anatomies are names under `assets/vessels/` or JSON paths.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+
+use nav_env::{EnvOptions, Expert, Mode, NavEnv, Task};
+use rod_sim::DeviceId;
+use vessel_tree::VesselTree;
+
+struct Args {
+    tasks: Vec<Task>,
+    anatomies: Vec<String>,
+    episodes: u64,
+    seed: u64,
+    noise_mm: f64,
+    steps: bool,
+    dump: Option<String>,
+}
+
+fn parse() -> Result<Args, Box<dyn std::error::Error>> {
+    let mut a = Args {
+        tasks: Vec::new(),
+        anatomies: Vec::new(),
+        episodes: 5,
+        seed: 0,
+        noise_mm: 0.0,
+        steps: false,
+        dump: None,
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        let mut value = || it.next().ok_or_else(|| format!("{flag} needs a value"));
+        match flag.as_str() {
+            "--task" => {
+                let name = value()?;
+                let task = Task::all()
+                    .into_iter()
+                    .find(|t| t.name().eq_ignore_ascii_case(&name))
+                    .ok_or_else(|| format!("unknown task `{name}`"))?;
+                a.tasks.push(task);
+            }
+            "--anatomy" => a.anatomies.push(value()?),
+            "--episodes" => a.episodes = value()?.parse()?,
+            "--seed" => a.seed = value()?.parse()?,
+            "--noise" => a.noise_mm = value()?.parse()?,
+            "--steps" => a.steps = true,
+            "--dump" => a.dump = Some(value()?),
+            other => return Err(format!("unknown argument `{other}`").into()),
+        }
+    }
+    if a.tasks.is_empty() {
+        return Err("give at least one --task".into());
+    }
+    if a.anatomies.is_empty() {
+        a.anatomies.push("patient-01".into());
+    }
+    Ok(a)
+}
+
+fn load(anatomy: &str) -> Result<VesselTree, Box<dyn std::error::Error>> {
+    let path = if anatomy.ends_with(".json") {
+        anatomy.to_owned()
+    } else {
+        format!("assets/vessels/{anatomy}.json")
+    };
+    Ok(VesselTree::load(&path).map_err(|e| format!("{path}: {e}"))?)
+}
+
+#[derive(Default)]
+struct Tally {
+    steps: u64,
+    agree: u64,
+    /// Disagreeing steps with the 3-D tip inside the localised node's lumen.
+    inside_loc: u64,
+    /// Steps that agree, or whose 3-D tip lies inside the lumen (radius + 0.5 mm) of a node
+    /// within max(5 mm, radius) along the tree of the localised node: the vessel named holds
+    /// the tip there (the criterion proposed for the environment).
+    holds: u64,
+    confusions: BTreeMap<(String, String), u64>,
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args = parse()?;
+    let mut options = EnvOptions::evaluation();
+    options.mode = Mode::Hm;
+    options.randomisation.tracking_noise_mm = args.noise_mm;
+    // `--dump FILE`: the graph (projected with the C-arm) and every step's tracked points,
+    // truth and localisation, one record a line, for replaying localisers offline.
+    let mut dump = match &args.dump {
+        Some(path) => Some(std::io::BufWriter::new(std::fs::File::create(path)?)),
+        None => None,
+    };
+    let (mut near, mut stack) = (Vec::new(), Vec::new());
+    for &task in &args.tasks {
+        let mut tally = Tally::default();
+        for anatomy in &args.anatomies {
+            let mut env = NavEnv::new(load(anatomy)?, options.clone())?;
+            if let Some(w) = dump.as_mut() {
+                let g = env.graph().clone();
+                for (id, n) in g.nodes().iter().enumerate() {
+                    let p = &n.point_mm;
+                    let [u, v] = options.carm.project(rod_sim::V3::new(p.x, p.y, p.z));
+                    writeln!(
+                        w,
+                        "G {anatomy} {id} {} {} {} {} {u} {v} {} {} {}",
+                        g.branch_name(n.branch),
+                        n.arc_mm,
+                        n.radius_mm,
+                        g.proximal(id).map_or(-1, |p| p as i64),
+                        p.x,
+                        p.y,
+                        p.z
+                    )?;
+                }
+            }
+            for i in 0..args.episodes {
+                let seed = args.seed + i;
+                let mut expert = Expert::new(options.expert);
+                env.reset(task, seed)?;
+                let g = env.graph().clone();
+                if let Some(w) = dump.as_mut() {
+                    let first = env.decision().ok_or("no decision")?.tip_node;
+                    writeln!(w, "E {anatomy} {seed} {} {first}", task.name())?;
+                }
+                loop {
+                    let a = env.act_expert(&mut expert)?;
+                    let out = env.step(&a)?;
+                    let sim = env.simulator().ok_or("no simulator")?;
+                    let tip = sim.tip_position(DeviceId::Guidewire);
+                    let tip = nalgebra::Point3::new(tip.x, tip.y, tip.z);
+                    let (t, l) = (out.info.truth_node, out.info.decision.tip_node);
+                    if let Some(w) = dump.as_mut() {
+                        let k = out.info.tracked;
+                        writeln!(
+                            w,
+                            "S {} {} {} {} {} {} {} {t} {} {} {} {l}",
+                            out.info.step,
+                            k[0][0],
+                            k[0][1],
+                            k[1][0],
+                            k[1][1],
+                            k[2][0],
+                            k[2][1],
+                            tip.x,
+                            tip.y,
+                            tip.z
+                        )?;
+                    }
+                    let rel = |n| (g.node(n).point_mm - tip).norm() / g.node(n).radius_mm;
+                    let name = |n| g.branch_name(g.node(n).branch).to_owned();
+                    tally.steps += 1;
+                    g.within(l, g.node(l).radius_mm.max(5.0), &mut near, &mut stack);
+                    let held = near.iter().any(|&(n, _)| {
+                        (g.node(n).point_mm - tip).norm() <= g.node(n).radius_mm + 0.5
+                    });
+                    if out.info.localisation_agrees || held {
+                        tally.holds += 1;
+                    }
+                    if out.info.localisation_agrees {
+                        tally.agree += 1;
+                    } else {
+                        if rel(l) <= 1.0 {
+                            tally.inside_loc += 1;
+                        }
+                        *tally.confusions.entry((name(t), name(l))).or_default() += 1;
+                    }
+                    if args.steps {
+                        println!(
+                            "{anatomy} {seed} {:4} truth={}:{:.1} (d/r {:.2}) loc={}:{:.1} (d/r {:.2}) dist={:.1} {}",
+                            out.info.step,
+                            name(t),
+                            g.node(t).arc_mm,
+                            rel(t),
+                            name(l),
+                            g.node(l).arc_mm,
+                            rel(l),
+                            g.distance_mm(t, l),
+                            if out.info.localisation_agrees {
+                                "ok"
+                            } else {
+                                "MISS"
+                            },
+                        );
+                    }
+                    if out.terminated || out.truncated {
+                        break;
+                    }
+                }
+            }
+        }
+        let miss = tally.steps - tally.agree;
+        println!(
+            "{} noise {} mm: agreement {:.4} ({} of {} steps); {} misses, {} of them with the tip inside the localised node's lumen; agreement or the localised place holds the tip: {:.4}",
+            task.name(),
+            args.noise_mm,
+            tally.agree as f64 / tally.steps.max(1) as f64,
+            tally.agree,
+            tally.steps,
+            miss,
+            tally.inside_loc,
+            tally.holds as f64 / tally.steps.max(1) as f64,
+        );
+        let mut pairs: Vec<_> = tally.confusions.into_iter().collect();
+        pairs.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        for ((t, l), n) in pairs.iter().take(8) {
+            println!("  truth {t} -> loc {l}: {n}");
+        }
+    }
+    Ok(())
+}
