@@ -1,0 +1,80 @@
+//! Physics probe behind the nav-env README's note on entering the brachiocephalic trunk (BCT):
+//! both devices placed along the route to the right common carotid, the wire tip 9, 19 or 33 mm
+//! before the BCT's take-off from the arch centerline and the catheter 60 mm behind it; then the
+//! wire pushed at 12 mm/s for 60 steps, at 40 mm/s for 17 steps, or both devices at 8 mm/s, for
+//! eight tip rotations. Prints how far along the route the wire tip starts and ends (mm from the
+//! take-off; it is past the arch wall, inside the trunk proper, from ~16 mm).
+//!
+//! `cargo run --release -p nav-env --example bct_probe -- assets/vessels/patient-01.json`
+//! (`SUB=4` in the environment: four physics substeps per control step instead of one).
+
+use rod_sim::{Action, DeviceAction, DeviceId, DeviceSet, SimParams, Simulator, TubeNetwork, V3};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let path = std::env::args()
+        .nth(1)
+        .ok_or("usage: bct_probe ANATOMY.json")?;
+    let substeps: u32 = match std::env::var("SUB") {
+        Ok(v) => v
+            .parse()
+            .map_err(|_| format!("SUB={v} is not a substep count"))?,
+        Err(_) => 1,
+    };
+    let tree = vessel_tree::VesselTree::load(&path)?;
+    let net = TubeNetwork::from_vessel_tree(&tree)?;
+    let route = net.route_to("rcca").ok_or("no route to rcca")?;
+    let bct = net.branch_index("bct").ok_or("no branch called bct")?;
+    let takeoff = net.branches()[bct].points[0];
+    let mut cum = vec![0.0];
+    for w in route.windows(2) {
+        cum.push(cum.last().unwrap() + (w[1] - w[0]).norm());
+    }
+    let nearest = |p: V3| {
+        route
+            .iter()
+            .enumerate()
+            .map(|(k, q)| (k, (*q - p).norm()))
+            .fold((0, f64::MAX), |a, b| if b.1 < a.1 { b } else { a })
+            .0
+    };
+    let origin = cum[nearest(takeoff)];
+    let devices = DeviceSet::preset("realistic").ok_or("no realistic preset")?;
+    let params = SimParams {
+        substeps,
+        ..SimParams::default()
+    };
+    println!("{path}: {substeps} substep(s) per control step; tip depth from the BCT take-off, mm");
+    for before in [9.0, 19.0, 33.0] {
+        for (name, wire_mm_s, catheter_mm_s, steps) in [
+            ("wire 12 mm/s", 12.0, 0.0, 60),
+            ("wire 40 mm/s", 40.0, 0.0, 17),
+            ("both 8 mm/s", 8.0, 8.0, 60),
+        ] {
+            let mut line = format!("{before:>2} mm before, {name:<12}:");
+            for rot in [0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0] {
+                let mut sim = Simulator::new(net.clone(), devices.clone(), params);
+                let wire = origin - before;
+                sim.place_along(&route, [wire, wire - 60.0], [rot, 0.0]);
+                let depth = |sim: &Simulator<TubeNetwork>| {
+                    cum[nearest(sim.tip_position(DeviceId::Guidewire))] - origin
+                };
+                let d0 = depth(&sim);
+                for _ in 0..steps {
+                    sim.step(&Action {
+                        guidewire: DeviceAction {
+                            translation_mm_s: wire_mm_s,
+                            rotation_deg_s: 0.0,
+                        },
+                        catheter: DeviceAction {
+                            translation_mm_s: catheter_mm_s,
+                            rotation_deg_s: 0.0,
+                        },
+                    });
+                }
+                line += &format!(" {rot:>3}: {d0:>3.0}->{:<3.0}", depth(&sim));
+            }
+            println!("{line}");
+        }
+    }
+    Ok(())
+}
