@@ -6,7 +6,8 @@
 //! take-off; it is past the arch wall, inside the trunk proper, from ~16 mm).
 //!
 //! `cargo run --release -p nav-env --example bct_probe -- assets/vessels/patient-01.json`
-//! (`SUB=4` in the environment: four physics substeps per control step instead of one).
+//! (`SUB=4` in the environment: four physics substeps per control step instead of one; `MU=0`:
+//! frictionless).
 
 use rod_sim::{Action, DeviceAction, DeviceId, DeviceSet, SimParams, Simulator, TubeNetwork, V3};
 
@@ -39,10 +40,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let origin = cum[nearest(takeoff)];
     let devices = DeviceSet::preset("realistic").ok_or("no realistic preset")?;
-    let params = SimParams {
+    let mut params = SimParams {
         substeps,
         ..SimParams::default()
     };
+    if let Ok(mu) = std::env::var("MU") {
+        params.friction_coefficient = mu.parse().map_err(|_| format!("MU={mu} is not a number"))?;
+    }
     println!("{path}: {substeps} substep(s) per control step; tip depth from the BCT take-off, mm");
     for before in [9.0, 19.0, 33.0] {
         for (name, wire_mm_s, catheter_mm_s, steps) in [
