@@ -16,10 +16,11 @@
 //!   lumen (radius + `leave_margin_mm`) of the best-fitting node of the *vessel* the tip was in,
 //!   the localisation stays in that vessel; only once the tip has left it are the other vessels
 //!   in reach considered (a tip is in a side branch once it is past the parent's wall, the
-//!   criterion the expert's probes use too). A vessel is a chain of branches joined end to end
-//!   (iliacs, aorta, arch; a common carotid with its internal and external carotid); a branch
-//!   that leaves its parent part-way along (the brachiocephalic trunk, the left common carotid
-//!   and the left subclavian off the arch) is a vessel of its own. The margin keeps 0.5 mm of
+//!   criterion the expert's probes use too). A vessel is a chain of branches each continuing
+//!   the one before at its end without a fork (ascending aorta, arch, descending and abdominal
+//!   aorta); a branch that leaves its parent part-way along (the brachiocephalic trunk, the left
+//!   common carotid and the left subclavian off the arch) or at a fork (the common iliacs, the
+//!   internal and external carotids) is a vessel of its own. The margin keeps 0.5 mm of
 //!   tracking noise at a lumen's edge from flipping the vessel;
 //! * **continuity**: between two control steps a tip can only move a bounded distance *along the
 //!   vessels*, so only nodes within `search_radius_mm` of the previous localisation are
@@ -236,12 +237,13 @@ impl Localiser {
     }
 
     /// The vessel of every node (same order as the graph's nodes), as an id: the smallest
-    /// branch index of the vessel. A vessel is a chain of branches joined end to end (a link
-    /// between the end node of one branch and the end node of another: the aorta from the iliacs
-    /// to the ascending aorta, a common carotid with its internal and external carotid); a
-    /// branch that leaves its parent part-way along (the supra-aortic vessels off the arch) is a
-    /// vessel of its own. The localiser stays in a vessel while it holds the tracked tip; a
-    /// truth that wants the same notion of "in a branch" can use these ids too.
+    /// branch index of the vessel. A vessel is a chain of branches each of which continues the
+    /// one before at its end, without a fork: the aorta from the ascending aorta through the
+    /// arch to the abdominal aorta, a common iliac with the external iliac and the femoral. A
+    /// branch that leaves its parent part-way along (the supra-aortic vessels off the arch) or
+    /// at a fork (the two common iliacs, the internal and external carotids) is a vessel of its
+    /// own. The localiser stays in a vessel while it holds the tracked tip; a truth that wants
+    /// the same notion of "in a branch" can use these ids too.
     pub fn vessels(graph: &TreeGraph) -> Vec<usize> {
         let nodes = graph.nodes();
         let is_end = |i: NodeId| {
@@ -251,21 +253,38 @@ impl Localiser {
                 || nodes[i + 1].branch != nodes[i].branch
         };
         let branches = nodes.iter().map(|n| n.branch + 1).max().unwrap_or(0);
-        let mut root: Vec<usize> = (0..branches).collect();
+        // Each branch's first node links to its parent's node at the take-off; parents come
+        // before their children (`TreeGraph::new` checks it), so that is the link to a branch
+        // of lower index.
+        let mut joint: Vec<Option<NodeId>> = vec![None; branches];
+        for (i, node) in nodes.iter().enumerate() {
+            if i == 0 || nodes[i - 1].branch != node.branch {
+                joint[node.branch] = graph
+                    .neighbours(i)
+                    .iter()
+                    .map(|&(m, _)| m)
+                    .find(|&m| nodes[m].branch < node.branch);
+            }
+        }
+        let mut children = vec![0u32; nodes.len()];
+        for j in joint.iter().flatten() {
+            children[*j] += 1;
+        }
         fn find(root: &[usize], mut b: usize) -> usize {
             while root[b] != b {
                 b = root[b];
             }
             b
         }
-        for i in 0..nodes.len() {
-            for &(m, _) in graph.neighbours(i) {
-                if nodes[m].branch != nodes[i].branch && is_end(i) && is_end(m) {
-                    let (a, b) = (find(&root, nodes[i].branch), find(&root, nodes[m].branch));
-                    // The smaller index becomes the root, so ids do not depend on link order.
-                    let (lo, hi) = (a.min(b), a.max(b));
-                    root[hi] = lo;
-                }
+        let mut root: Vec<usize> = (0..branches).collect();
+        for (b, j) in joint.iter().enumerate() {
+            if let Some(j) = *j
+                && is_end(j)
+                && children[j] == 1
+            {
+                let (x, y) = (find(&root, b), find(&root, nodes[j].branch));
+                // The smaller index becomes the root, so ids do not depend on link order.
+                root[x.max(y)] = x.min(y);
             }
         }
         nodes.iter().map(|n| find(&root, n.branch)).collect()

@@ -64,35 +64,43 @@ fn clean_tracking_follows_the_route_exactly() {
     let mut loc = Localiser::new(g.clone(), &frontal, LocaliserConfig::default()).unwrap();
     loc.reset(Some(g.insertion())).unwrap();
     let target = g.node_at("rica", 60.0).unwrap();
-    let rcca = g.branch_id("rcca").unwrap();
-    let (mut in_mouth, mut expected, mut entered) = (0, 0, false);
+    let (rcca, rica) = (g.branch_id("rcca").unwrap(), g.branch_id("rica").unwrap());
+    let (mut lagged, mut expected) = ([0; 2], 0);
+    let mut entered = [false; 2];
     // Advance 3 nodes (~3 mm) per step, as a tip would at ~25 mm/s.
     for &n in route(&g, target).iter().step_by(3) {
         let l = loc.update(&tracked(&g, n, [0.0, 0.0]));
         assert!(!l.relocalised);
+        let branch = g.node(n).branch;
         // rcca node `a` mm in is at z = 302 + a, 2 + a mm above the arch's centerline.
-        if g.node(n).branch == rcca && 2.0 + g.node(n).arc_mm <= 12.0 + 1.0 {
+        if branch == rcca && 2.0 + g.node(n).arc_mm <= 12.0 + 1.0 {
             expected += 1;
         }
+        let k = usize::from(branch == rica);
         // Junction nodes can coincide (aorta top = arch start): equal up to 1 um along the tree.
         if g.distance_mm(l.node, n) < 1e-3 {
-            entered |= g.node(n).branch == rcca;
+            if branch == rcca || branch == rica {
+                entered[k] = true;
+            }
             continue;
         }
-        // The only exception: the rcca's first 13 mm rise inside the arch's image (radius 12 +
-        // 1 mm margin), where the localisation stays at the arch node under the tip, and never
-        // after the tip has been localised in the rcca.
-        let at = format!("{} {}", g.branch_name(g.node(n).branch), g.node(n).arc_mm);
-        assert!(!entered, "lost the rcca at {at}");
-        assert_eq!(g.node(n).branch, rcca, "off at {at}");
+        // The only exceptions: the first millimetres of a branch that still lie inside the
+        // image of the vessel it leaves (the rcca's first 13 mm inside the arch's, radius 12 +
+        // 1 mm margin; the rica's first few inside the rcca's end), where the localisation
+        // stays at that vessel's node under the tip, and never after the tip has been
+        // localised in the branch.
+        let at = format!("{} {}", g.branch_name(branch), g.node(n).arc_mm);
+        assert!(branch == rcca || branch == rica, "off at {at}");
+        assert!(!entered[k], "lost the branch at {at}");
         assert!(held_by_parent(&g, l.node, n, 0.0, 13.0), "at {at}");
-        assert_eq!(g.branch_name(g.node(l.node).branch), "arch");
-        in_mouth += 1;
+        lagged[k] += 1;
     }
-    assert!(entered);
-    // Exactly the steps whose tip lies inside the arch's image (radius 12 mm + 1 mm margin).
+    assert_eq!(entered, [true, true]);
+    // Exactly the rcca steps whose tip lies inside the arch's image.
     assert!(expected >= 3);
-    assert_eq!(in_mouth, expected);
+    assert_eq!(lagged[0], expected);
+    // The rica leaves the rcca's 4 mm wide end at an angle: within 5 mm (two steps).
+    assert!(lagged[1] <= 2, "{lagged:?}");
 }
 
 #[test]
@@ -138,19 +146,25 @@ fn the_vessel_holding_the_tip_is_kept_both_ways_under_noise() {
 }
 
 #[test]
-fn vessels_are_branches_joined_end_to_end() {
+fn vessels_are_branches_continuing_each_other_without_a_fork() {
     let g = TreeGraph::new(&test_tree(), 1.0).unwrap();
     let v = Localiser::vessels(&g);
     let of = |name: &str| v[g.node_at(name, 1.0).unwrap()];
-    // The arch continues the aorta; the carotids' internal and external branches continue them.
+    // The arch continues the aorta at its end, alone.
     assert_eq!(of("aorta"), of("arch"));
-    assert_eq!(of("rcca"), of("rica"));
-    assert_eq!(of("rcca"), of("reca"));
-    // Branches leaving the arch part-way along are vessels of their own.
-    let ids = [of("aorta"), of("rcca"), of("lcca"), of("lsa")];
+    // The rcca forks into rica and reca at its end; the carotids and the lsa leave the arch
+    // part-way along: each is a vessel of its own.
+    let ids = [
+        of("aorta"),
+        of("rcca"),
+        of("rica"),
+        of("reca"),
+        of("lcca"),
+        of("lsa"),
+    ];
     for i in 0..ids.len() {
         for j in i + 1..ids.len() {
-            assert_ne!(ids[i], ids[j]);
+            assert_ne!(ids[i], ids[j], "{i} {j}");
         }
     }
     // Every node of a branch has its branch's vessel, and ids are the vessel's first branch.
@@ -159,6 +173,7 @@ fn vessels_are_branches_joined_end_to_end() {
         assert!(v[n] <= node.branch);
     }
     assert_eq!(of("aorta"), 0);
+    assert_eq!(of("rica"), g.branch_id("rica").unwrap());
 }
 
 #[test]
