@@ -217,7 +217,12 @@ pub struct StepInfo {
     /// Failure, if the episode failed.
     pub failure: Option<Failure>,
     /// Whether the 2-D localisation agreed with the 3-D truth this step: the localised node
-    /// (`decision.tip_node`) is within max(5 mm, lumen radius) along the tree of `truth_node`.
+    /// (`decision.tip_node`) is within max(5 mm, lumen radius) along the tree of `truth_node`,
+    /// or the vessel it names holds the 3-D tip there (the tip lies inside the lumen, radius +
+    /// 0.5 mm, of a node within max(5 mm, lumen radius) along the tree of the localised node).
+    /// The second clause is for a branch's mouth: its first 10-20 mm lie inside the parent's
+    /// lumen, so a tip there is in both vessels, and which centerline it is relatively nearer
+    /// (the truth's rule) turns on millimetres of depth that the image does not show.
     pub localisation_agrees: bool,
     /// Graph node nearest the simulator's 3-D tip (the truth localisation is scored against).
     pub truth_node: NodeId,
@@ -629,7 +634,8 @@ impl NavEnv {
         if decision.switch.is_some() {
             e.switches += 1;
         }
-        let agrees = g.distance_mm(loc.node, truth) <= g.node(truth).radius_mm.max(5.0);
+        let agrees = g.distance_mm(loc.node, truth) <= g.node(truth).radius_mm.max(5.0)
+            || holds_tip(g, loc.node, &tip, &mut e.scratch);
         if agrees {
             e.agreeing_steps += 1;
         }
@@ -847,6 +853,21 @@ fn make_start_state(
 
 /// Reusable buffers of `TreeGraph::within` (candidates, walk stack).
 type Scratch = (Vec<(NodeId, f64)>, Vec<(NodeId, NodeId, f64)>);
+
+/// Whether the vessel the localisation names holds the 3-D tip there: the tip lies inside the
+/// lumen (radius + `ROUTE_TOLERANCE_MM`) of a node within max(5 mm, lumen radius) along the tree
+/// of `node` (see [`StepInfo::localisation_agrees`]).
+fn holds_tip(g: &TreeGraph, node: NodeId, tip: &Point3<f64>, scratch: &mut Scratch) -> bool {
+    g.within(
+        node,
+        g.node(node).radius_mm.max(5.0),
+        &mut scratch.0,
+        &mut scratch.1,
+    );
+    scratch.0.iter().any(|&(n, _)| {
+        (g.node(n).point_mm - tip).norm() <= g.node(n).radius_mm + ROUTE_TOLERANCE_MM
+    })
+}
 
 /// The node whose vessel holds the 3-D tip most centrally (least distance relative to the
 /// lumen radius, the rule of [`route_node`]) among those within 30 mm along the tree of the

@@ -122,22 +122,27 @@ fn observation_reward_and_info_follow_their_definitions() {
 
 #[test]
 fn localisation_agrees_with_the_truth_on_expert_steps() {
+    // A1 from the groin, and both whole long tasks: round the arch past the side branches'
+    // mouths (where a tip lies in two lumens at once) and up to the internal carotids.
     let tree = patient();
-    for (noise, needed) in [(0.0, 0.99), (0.5, 0.95)] {
-        let mut o = options(400);
-        o.randomisation.tracking_noise_mm = noise;
-        let mut env = NavEnv::new(tree.clone(), o).unwrap();
-        let (mut steps, mut agree) = (0usize, 0usize);
-        for seed in 0..2 {
-            let (_, outs) = drive(&mut env, Task::Sub(SubTask::A1), seed, 400);
-            steps += outs.len();
-            agree += outs.iter().filter(|o| o.info.localisation_agrees).count();
+    for task in [Task::Sub(SubTask::A1), Task::A123R, Task::A123L] {
+        for (noise, needed) in [(0.0, 0.99), (0.5, 0.95)] {
+            let mut o = options(1500);
+            o.randomisation.tracking_noise_mm = noise;
+            let mut env = NavEnv::new(tree.clone(), o).unwrap();
+            let (mut steps, mut agree) = (0usize, 0usize);
+            for seed in 0..2 {
+                let (_, outs) = drive(&mut env, task, seed, 1500);
+                assert!(outs.last().unwrap().info.success, "{task:?} seed {seed}");
+                steps += outs.len();
+                agree += outs.iter().filter(|o| o.info.localisation_agrees).count();
+            }
+            let rate = agree as f64 / steps as f64;
+            assert!(
+                rate >= needed,
+                "{task:?}, noise {noise} mm: agreement {rate:.4} over {steps} steps"
+            );
         }
-        let rate = agree as f64 / steps as f64;
-        assert!(
-            rate >= needed,
-            "noise {noise} mm: agreement {rate:.4} over {steps} steps"
-        );
     }
 }
 
