@@ -234,54 +234,39 @@ fn misuse_is_a_typed_error() {
     ));
 }
 
-#[test]
-fn expert_reaches_the_left_common_carotid_round_the_arch() {
-    // A2L on patient-01: up the descending aorta past the left subclavian (tip turned away from
-    // its ostium) into the left common carotid, whose ostium leans back against the direction
-    // of travel and is engaged by the scan's pull-back probes.
-    let mut env = NavEnv::new(patient(), options(800)).unwrap();
-    let (_, outs) = drive(&mut env, Task::Sub(SubTask::A2L), 0, 800);
+/// The expert reaches `task`'s target on patient-01 (seed 0) within `steps`, with no failure.
+fn expert_reaches(task: Task, steps: usize) {
+    let mut env = NavEnv::new(patient(), options(steps as u32)).unwrap();
+    let (_, outs) = drive(&mut env, task, 0, steps);
     let last = outs.last().unwrap();
     assert!(
         last.info.success,
-        "A2L not reached in {} steps (remaining {:.1} mm, failure {:?})",
+        "{task:?} not reached in {} steps (remaining {:.1} mm, failure {:?})",
         outs.len(),
         last.info.remaining_path_mm,
         last.info.failure
     );
     assert!(outs.iter().all(|o| o.info.failure.is_none()));
+}
+
+#[test]
+fn expert_reaches_the_left_common_carotid_round_the_arch() {
+    // A2L: up the descending aorta past the left subclavian (tip turned away from its ostium)
+    // into the left common carotid, whose ostium leans back against the direction of travel and
+    // is engaged by the scan's pull-back probes.
+    expert_reaches(Task::Sub(SubTask::A2L), 800);
 }
 
 #[test]
 fn expert_reaches_the_right_common_carotid_through_the_bct() {
-    // A2R on patient-01: the brachiocephalic trunk leaves the top of the arch; its mouth is
-    // engaged by the scan's full-speed pushing probes (a slow push lets the wire's bend bow out
-    // into the arch and drag the tip back out, see the README).
-    let mut env = NavEnv::new(patient(), options(800)).unwrap();
-    let (_, outs) = drive(&mut env, Task::Sub(SubTask::A2R), 0, 800);
-    let last = outs.last().unwrap();
-    assert!(
-        last.info.success,
-        "A2R not reached in {} steps (remaining {:.1} mm, failure {:?})",
-        outs.len(),
-        last.info.remaining_path_mm,
-        last.info.failure
-    );
-    assert!(outs.iter().all(|o| o.info.failure.is_none()));
+    // A2R: the brachiocephalic trunk leaves the top of the arch; its mouth is engaged by the
+    // scan's full-speed pushing probes (a slow push lets the wire's bend bow out into the arch
+    // and drag the tip back out, see the README).
+    expert_reaches(Task::Sub(SubTask::A2R), 800);
 }
 
 #[test]
 fn expert_runs_the_whole_right_long_task_with_the_tsm() {
-    // A123R on patient-01: femoral access to the right internal carotid, three sub-tasks
-    // chained by the TSM.
-    let mut env = NavEnv::new(patient(), options(1500)).unwrap();
-    let (_, outs) = drive(&mut env, Task::A123R, 0, 1500);
-    let last = outs.last().unwrap();
-    assert!(
-        last.info.success,
-        "A123R not reached in {} steps (remaining {:.1} mm, failure {:?})",
-        outs.len(),
-        last.info.remaining_path_mm,
-        last.info.failure
-    );
+    // A123R: femoral access to the right internal carotid, three sub-tasks chained by the TSM.
+    expert_reaches(Task::A123R, 1500);
 }
