@@ -78,6 +78,9 @@ pub struct ExpertConfig {
     pub secure_depth_mm: f64,
 }
 
+/// Steps a probe's positioning moves at the probe's own speed before slowing down.
+const POSITION_FAST_STEPS: u32 = 4;
+
 impl Default for ExpertConfig {
     fn default() -> Self {
         Self {
@@ -443,7 +446,15 @@ impl Expert {
                     (0.0, 0.0)
                 } else {
                     set(&mut self.phase, Probe::Position { steps: steps + 1 });
-                    (if progress < start { speed } else { -speed }, 0.0)
+                    // After `POSITION_FAST_STEPS` the tip is overshooting the 2 mm window back
+                    // and forth at full speed (5.3 mm a step), swinging it into whatever mouth
+                    // lies there: finish at probe speed.
+                    let v = if steps >= POSITION_FAST_STEPS {
+                        c.probe_speed
+                    } else {
+                        speed
+                    };
+                    (if progress < start { v } else { -v }, 0.0)
                 }
             }
             Probe::Rotate { to_deg, steps } => {
