@@ -4,7 +4,7 @@
 //! ```sh
 //! cargo run --release -p nav-env --example loc_trace -- \
 //!     [--task A2L]... [--anatomy patient-01]... [--episodes 5] [--seed 0] [--noise 0.5] \
-//!     [--steps] [--dump FILE]
+//!     [--steps] [--dump FILE] [--localiser FIELD=VALUE]...
 //! ```
 //!
 //! Per task it prints the agreement pooled over steps (as `hmmarl eval` does), how many of the
@@ -12,13 +12,15 @@
 //! under a wider criterion ("holds": agreement, or the 3-D tip inside the lumen, radius + 0.5 mm,
 //! of a node within max(5 mm, radius) along the tree of the localised node: the vessel named
 //! holds the tip there, as both the arch and a branch do in the branch's mouth), and the most
-//! frequent (truth branch -> localised branch) confusions. `--steps` adds one line per step:
-//! truth node, localised node, the 3-D tip's distance to each relative to its lumen radius, and
-//! their distance along the tree. `--dump FILE` writes the graph (with the C-arm projection of
+//! frequent (truth branch -> localised branch) confusions, and the agreement on the steps whose
+//! 3-D tip is in a vessel off the planned route (where the route prior works against it).
+//! `--steps` adds one line per step: truth node, localised node, the 3-D tip's distance to each
+//! relative to its lumen radius, and their distance along the tree. `--dump FILE` writes the graph (with the C-arm projection of
 //! every node) and every step's tracked points, truth node, 3-D tip and localised node, one
 //! record a line (`G anatomy id branch arc radius proximal u v x y z`, `E anatomy seed task
 //! first_node`, `S step u0 v0 u1 v1 u2 v2 truth x y z localised`), for replaying localisers
-//! offline. Anatomies are names under `assets/vessels/` or JSON paths.
+//! offline. `--localiser route_penalty=0` (any field of `tsm::LocaliserConfig`) overrides the
+//! localiser's defaults. Anatomies are names under `assets/vessels/` or JSON paths.
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -35,6 +37,8 @@ struct Args {
     noise_mm: f64,
     steps: bool,
     dump: Option<String>,
+    /// `--localiser FIELD=VALUE` overrides of the localiser's configuration.
+    localiser: Vec<(String, f64)>,
 }
 
 fn parse() -> Result<Args, Box<dyn std::error::Error>> {
@@ -46,6 +50,7 @@ fn parse() -> Result<Args, Box<dyn std::error::Error>> {
         noise_mm: 0.0,
         steps: false,
         dump: None,
+        localiser: Vec::new(),
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -65,6 +70,13 @@ fn parse() -> Result<Args, Box<dyn std::error::Error>> {
             "--noise" => a.noise_mm = value()?.parse()?,
             "--steps" => a.steps = true,
             "--dump" => a.dump = Some(value()?),
+            "--localiser" => {
+                let v = value()?;
+                let (field, x) = v
+                    .split_once('=')
+                    .ok_or_else(|| format!("--localiser wants FIELD=VALUE, got `{v}`"))?;
+                a.localiser.push((field.to_owned(), x.parse()?));
+            }
             other => return Err(format!("unknown argument `{other}`").into()),
         }
     }
@@ -97,6 +109,9 @@ struct Tally {
     /// the tip there (the criterion proposed for the environment).
     holds: u64,
     confusions: BTreeMap<(String, String), u64>,
+    /// Steps with the 3-D truth in a vessel off the planned route, and how many of them agree.
+    off_route: u64,
+    off_route_agree: u64,
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -104,6 +119,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut options = EnvOptions::evaluation();
     options.mode = Mode::Hm;
     options.randomisation.tracking_noise_mm = args.noise_mm;
+    let mut config = serde_json::to_value(options.localiser)?;
+    for (field, x) in &args.localiser {
+        config[field] = serde_json::json!(x);
+    }
+    options.localiser = serde_json::from_value(config)?;
     // `--dump FILE`: the graph (projected with the C-arm) and every step's tracked points,
     // truth and localisation, one record a line, for replaying localisers offline.
     let mut dump = match &args.dump {
@@ -138,6 +158,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let mut expert = Expert::new(options.expert);
                 env.reset(task, seed)?;
                 let g = env.graph().clone();
+                let vessels = tsm::Localiser::vessels(&g);
+                let mut route = vec![false; vessels.len()];
+                let mut n = env.final_target().map(|t| t.node);
+                while let Some(m) = n {
+                    route[vessels[m]] = true;
+                    n = g.proximal(m);
+                }
                 if let Some(w) = dump.as_mut() {
                     let first = env.decision().ok_or("no decision")?.tip_node;
                     writeln!(w, "E {anatomy} {seed} {} {first}", task.name())?;
@@ -175,6 +202,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     });
                     if out.info.localisation_agrees || held {
                         tally.holds += 1;
+                    }
+                    if !route[vessels[t]] {
+                        tally.off_route += 1;
+                        tally.off_route_agree += u64::from(out.info.localisation_agrees);
                     }
                     if out.info.localisation_agrees {
                         tally.agree += 1;
@@ -219,6 +250,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             miss,
             tally.inside_loc,
             tally.holds as f64 / tally.steps.max(1) as f64,
+        );
+        println!(
+            "  off the planned route: {} steps, agreement {:.4}",
+            tally.off_route,
+            tally.off_route_agree as f64 / tally.off_route.max(1) as f64
         );
         let mut pairs: Vec<_> = tally.confusions.into_iter().collect();
         pairs.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));

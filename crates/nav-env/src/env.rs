@@ -513,6 +513,9 @@ impl NavEnv {
         let mut localiser =
             Localiser::new(world.graph.clone(), &projection, o.localiser).map_err(tree_err)?;
         localiser.reset(Some(start_node)).map_err(tree_err)?;
+        localiser
+            .set_route(Some(final_target.node))
+            .map_err(tree_err)?;
         let mut tracker = Tracker {
             carm,
             noise_mm: r.tracking_noise_mm,
@@ -703,6 +706,11 @@ impl NavEnv {
     /// The current TSM decision.
     pub fn decision(&self) -> Option<&Decision> {
         self.episode.as_ref().map(|e| &e.decision)
+    }
+
+    /// The final target of the running episode's task (the last stage's).
+    pub fn final_target(&self) -> Option<&Target> {
+        self.episode.as_ref().map(|e| &e.final_target)
     }
 
     /// The simulator of the running episode (read-only; for tests and tools).

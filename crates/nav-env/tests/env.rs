@@ -123,9 +123,17 @@ fn observation_reward_and_info_follow_their_definitions() {
 #[test]
 fn localisation_agrees_with_the_truth_on_expert_steps() {
     // A1 from the groin, and both whole long tasks: round the arch past the side branches'
-    // mouths (where a tip lies in two lumens at once) and up to the internal carotids.
-    let tree = patient();
-    for task in [Task::Sub(SubTask::A1), Task::A123R, Task::A123L] {
+    // mouths (where a tip lies in two lumens at once) and up to the internal carotids. And A3R
+    // on patient-09, whose internal and external carotids overlap in the image for 15 mm past
+    // the fork (without the wire-shape term and the route prior: 93 % on these seeds).
+    let cases = [
+        ("patient-01", Task::Sub(SubTask::A1)),
+        ("patient-01", Task::A123R),
+        ("patient-01", Task::A123L),
+        ("patient-09", Task::Sub(SubTask::A3R)),
+    ];
+    for (anatomy, task) in cases {
+        let tree = generate_preset(&find_preset(anatomy).unwrap()).unwrap();
         for (noise, needed) in [(0.0, 0.99), (0.5, 0.95)] {
             let mut o = options(1500);
             o.randomisation.tracking_noise_mm = noise;
@@ -140,7 +148,7 @@ fn localisation_agrees_with_the_truth_on_expert_steps() {
             let rate = agree as f64 / steps as f64;
             assert!(
                 rate >= needed,
-                "{task:?}, noise {noise} mm: agreement {rate:.4} over {steps} steps"
+                "{anatomy} {task:?}, noise {noise} mm: agreement {rate:.4} over {steps} steps"
             );
         }
     }

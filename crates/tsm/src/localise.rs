@@ -7,7 +7,7 @@
 //! centerline starts on its parent's centerline, so its first centimetre or so lies inside the
 //! parent's lumen, and a tip at the arch wall next to an ostium sits in both tubes' images at
 //! once (and, seen end-on, projects onto the branch's centerline while being millimetres away
-//! from it in depth). Three rules resolve it:
+//! from it in depth). Five rules resolve it:
 //! * **fit relative to the lumen**: a node's fit is the 2-D distance of the tracked point from
 //!   the node's projection *divided by the node's lumen radius* (a tip 10 mm off the 25 mm wide
 //!   arch's centerline is well inside the arch; 10 mm off a carotid's is outside it), summed over
@@ -21,7 +21,22 @@
 //!   aorta); a branch that leaves its parent part-way along (the brachiocephalic trunk, the left
 //!   common carotid and the left subclavian off the arch) or at a fork (the common iliacs, the
 //!   internal and external carotids) is a vessel of its own. The margin keeps 0.5 mm of
-//!   tracking noise at a lumen's edge from flipping the vessel;
+//!   tracking noise at a lumen's edge from flipping the vessel. Among narrow vessels (radius
+//!   at most `shape_max_radius_mm`) the vessel is not kept merely for having been first,
+//!   though: while another narrow vessel in reach holds the tip too and fits clearly better
+//!   (by `switch_margin`, with the two terms below), it takes over;
+//! * **the wire's shape** in narrow vessels: where the lumen is not much wider than the wire's
+//!   bent tip, the wire's last 4 mm lie along the vessel, so their image must match the image
+//!   of the vessel's last 4 mm before the node. Just past the carotid bifurcation the internal
+//!   and external carotids overlap in the image for a centimetre, but the internal one runs
+//!   out of the image plane and looks shorter, as the wire in it does;
+//! * **the planned route as a prior**: where even the shape cannot tell two vessels apart (on
+//!   some anatomies the two carotids overlap in the image, direction and all, for 10 mm), the
+//!   one on the route to the plan's final target is taken, by `route_penalty` on the others.
+//!   This is what an operator assumes of a wire steered into the planned branch until the image
+//!   shows otherwise; the price is a wire that went the wrong way by less than the overlap is
+//!   not seen (the expert's short pokes into patient-07's left external carotid: 7 % of those
+//!   steps localised right with the prior, 70 % without; nav-env's `loc_trace` measures it);
 //! * **continuity**: between two control steps a tip can only move a bounded distance *along the
 //!   vessels*, so only nodes within `search_radius_mm` of the previous localisation are
 //!   candidates, and moving costs a little (ties stay put).
@@ -76,6 +91,23 @@ pub struct LocaliserConfig {
     /// parent's node nearest the tip while the tip went up to ~20 mm into a branch whose mouth
     /// overlaps the parent's lumen.
     pub leave_search_mm: f64,
+    /// Weight of the wire's shape in the cost, per unit of mismatch: the distance (mm) between
+    /// the image of the wire's last `2 * point_spacing_mm` (tracked tip minus the second
+    /// trailing point) and the image of the same length of centerline behind a node, divided
+    /// by that length. Applied only to nodes of narrow vessels (`shape_max_radius_mm`).
+    pub shape_weight: f64,
+    /// The shape term applies to nodes of at most this lumen radius, mm. In a lumen much wider
+    /// than the wire's bent tip (the arch, the trunks) the tip points anywhere and its shape
+    /// says nothing about the vessel (with the term on every node the agreement on the arch
+    /// tasks fell by 0.5-2 points); in the carotids and their branches it lies along them.
+    pub shape_max_radius_mm: f64,
+    /// Cost added to the nodes of vessels off the planned route ([`Localiser::set_route`]):
+    /// a prior that matters only where the image cannot tell two vessels apart.
+    pub route_penalty: f64,
+    /// While a narrow vessel (`shape_max_radius_mm`) that held the tip still holds it, another
+    /// narrow vessel in reach that also holds it takes over when its cost is lower by more than
+    /// this margin.
+    pub switch_margin: f64,
 }
 
 impl Default for LocaliserConfig {
@@ -88,6 +120,10 @@ impl Default for LocaliserConfig {
             relocalise_mm: 25.0,
             leave_margin_mm: 1.0,
             leave_search_mm: 50.0,
+            shape_weight: 2.0,
+            shape_max_radius_mm: 3.5,
+            route_penalty: 0.3,
+            switch_margin: 1.0,
         }
     }
 }
@@ -142,6 +178,30 @@ impl LocaliserConfig {
             self.leave_search_mm,
             self.leave_search_mm > 0.0,
             "must be positive",
+        )?;
+        check(
+            "shape_weight",
+            self.shape_weight,
+            self.shape_weight >= 0.0,
+            "must be >= 0",
+        )?;
+        check(
+            "shape_max_radius_mm",
+            self.shape_max_radius_mm,
+            self.shape_max_radius_mm >= 0.0,
+            "must be >= 0",
+        )?;
+        check(
+            "route_penalty",
+            self.route_penalty,
+            self.route_penalty >= 0.0,
+            "must be >= 0",
+        )?;
+        check(
+            "switch_margin",
+            self.switch_margin,
+            self.switch_margin >= 0.0,
+            "must be >= 0",
         )
     }
 }
@@ -167,6 +227,8 @@ pub struct Localiser {
     back2: Vec<NodeId>,
     /// Vessel of each node (see [`Localiser::vessels`]).
     vessel: Vec<usize>,
+    /// Per vessel id: whether it is on the planned route (all true without a route).
+    on_route: Vec<bool>,
     current: Option<NodeId>,
     candidates: Vec<(NodeId, f64)>,
     stack: Vec<(NodeId, NodeId, f64)>,
@@ -192,6 +254,7 @@ impl Localiser {
             .map(|n| graph.walk_proximal(n, 2.0 * config.point_spacing_mm))
             .collect();
         let vessel = Self::vessels(&graph);
+        let on_route = vec![true; vessel.iter().max().map_or(0, |v| v + 1)];
         Ok(Self {
             graph,
             config,
@@ -199,6 +262,7 @@ impl Localiser {
             back1,
             back2,
             vessel,
+            on_route,
             current: None,
             candidates: Vec::new(),
             stack: Vec::new(),
@@ -228,6 +292,28 @@ impl Localiser {
             });
         }
         self.current = start;
+        Ok(())
+    }
+
+    /// Sets the planned route: the vessels from the insertion to `target` (the final target of
+    /// the plan). `None` clears it.
+    pub fn set_route(&mut self, target: Option<NodeId>) -> Result<(), TsmError> {
+        let Some(t) = target else {
+            self.on_route.fill(true);
+            return Ok(());
+        };
+        if t >= self.graph.len() {
+            return Err(TsmError::NodeOutOfRange {
+                node: t,
+                len: self.graph.len(),
+            });
+        }
+        self.on_route.fill(false);
+        let mut n = Some(t);
+        while let Some(m) = n {
+            self.on_route[self.vessel[m]] = true;
+            n = self.graph.proximal(m);
+        }
         Ok(())
     }
 
@@ -301,57 +387,73 @@ impl Localiser {
             return self.global(tracked);
         };
         let mut candidates = std::mem::take(&mut self.candidates);
+        // One walk out to the wider of the two reaches; the near candidates are those within
+        // `search_radius_mm` of it (the tree has no cycles, so a walk's distances are exact).
         self.graph.within(
             previous,
-            self.config.search_radius_mm,
+            self.config
+                .search_radius_mm
+                .max(self.config.leave_search_mm),
             &mut candidates,
             &mut self.stack,
         );
+        let near = self.config.search_radius_mm;
         let vessel = self.vessel[previous];
         // `previous` itself is a candidate, so the vessel it is in always has one.
         let held = self.best_of(
             candidates
                 .iter()
                 .copied()
-                .filter(|&(n, _)| self.vessel[n] == vessel),
+                .filter(|&(n, d)| d <= near && self.vessel[n] == vessel),
             tracked,
         );
         let outside_mm =
             dist(&self.projected[held.0], &tracked[0]) - self.graph.node(held.0).radius_mm;
         let wire_mm = dist(&tracked[0], &tracked[2]);
-        let best = if outside_mm <= self.config.leave_margin_mm {
-            if wire_mm < FORESHORTENED * self.run_mm(held.0) {
-                // The wire's last 4 mm look much shorter than the held vessel's there: the wire
-                // runs along the viewing axis, which the vessel does not. Another vessel in
-                // reach that holds the tip and is seen as foreshortened as the wire explains the
-                // image better (a branch seen end-on, which never leaves its parent's image).
-                self.graph.within(
-                    previous,
-                    self.config.leave_search_mm,
-                    &mut candidates,
-                    &mut self.stack,
-                );
-                let end_on = self.best_of(
-                    candidates.iter().copied().filter(|&(n, _)| {
-                        self.vessel[n] != vessel
-                            && self.run_mm(n) < FORESHORTENED * self.run_mm(held.0)
-                            && (self.run_mm(n) - wire_mm).abs() <= RUN_TOLERANCE_MM
-                            && dist(&self.projected[n], &tracked[0]) <= self.graph.node(n).radius_mm
-                    }),
+        let holds =
+            |n: NodeId| dist(&self.projected[n], &tracked[0]) <= self.graph.node(n).radius_mm;
+        let best = if outside_mm > self.config.leave_margin_mm {
+            self.best_of(candidates.iter().copied(), tracked)
+        } else if wire_mm < FORESHORTENED * self.run_mm(held.0) {
+            // The wire's last 4 mm look much shorter than the held vessel's there: the wire
+            // runs along the viewing axis, which the vessel does not. Another vessel in reach
+            // that holds the tip and is seen as foreshortened as the wire explains the image
+            // better (a branch seen end-on, which never leaves its parent's image).
+            let end_on = self.best_of(
+                candidates.iter().copied().filter(|&(n, _)| {
+                    self.vessel[n] != vessel
+                        && self.run_mm(n) < FORESHORTENED * self.run_mm(held.0)
+                        && (self.run_mm(n) - wire_mm).abs() <= RUN_TOLERANCE_MM
+                        && holds(n)
+                }),
+                tracked,
+            );
+            if end_on.1.is_finite() { end_on } else { held }
+        } else {
+            // Two narrow vessels whose images overlap both hold the tip (the first centimetre
+            // of the internal and external carotids): the one the wire's shape or the plan's
+            // route explains clearly better takes over, so the first vessel the tip was
+            // assigned to does not keep it merely by having been first. Not where the held
+            // vessel is wide: a tip at the arch wall fits the image of a side branch's mouth
+            // better than the arch's while in the arch, which is what staying is for.
+            let narrow =
+                |n: NodeId| self.graph.node(n).radius_mm <= self.config.shape_max_radius_mm;
+            if narrow(held.0) {
+                let other = self.best_of(
+                    candidates
+                        .iter()
+                        .copied()
+                        .filter(|&(n, _)| self.vessel[n] != vessel && narrow(n) && holds(n)),
                     tracked,
                 );
-                if end_on.1.is_finite() { end_on } else { held }
+                if other.1 + self.config.switch_margin < held.1 {
+                    other
+                } else {
+                    held
+                }
             } else {
                 held
             }
-        } else {
-            self.graph.within(
-                previous,
-                self.config.leave_search_mm,
-                &mut candidates,
-                &mut self.stack,
-            );
-            self.best_of(candidates.iter().copied(), tracked)
         };
         self.candidates = candidates;
         let residual = dist(&self.projected[best.0], &tracked[0]);
@@ -397,7 +499,22 @@ impl Localiser {
             let rel = |m: NodeId, p: &[f64; 2]| {
                 dist(&self.projected[m], p) / self.graph.node(m).radius_mm
             };
+            let shape = if self.graph.node(n).radius_mm > self.config.shape_max_radius_mm {
+                0.0
+            } else {
+                let (a, b) = (&self.projected[n], &self.projected[self.back2[n]]);
+                let w = [tracked[0][0] - tracked[2][0], tracked[0][1] - tracked[2][1]];
+                let c = [a[0] - b[0], a[1] - b[1]];
+                dist(&w, &c) / (2.0 * self.config.point_spacing_mm)
+            };
+            let off = if self.on_route[self.vessel[n]] {
+                0.0
+            } else {
+                self.config.route_penalty
+            };
             let cost = rel(n, &tracked[0])
+                + off
+                + self.config.shape_weight * shape
                 + self.config.trailing_weight
                     * (rel(self.back1[n], &tracked[1]) + rel(self.back2[n], &tracked[2]))
                 + self.config.motion_cost_per_mm * moved_mm;

@@ -201,6 +201,34 @@ fn bad_configurations_are_named() {
                 ..LocaliserConfig::default()
             },
         ),
+        (
+            "shape_weight",
+            LocaliserConfig {
+                shape_weight: -0.5,
+                ..LocaliserConfig::default()
+            },
+        ),
+        (
+            "shape_max_radius_mm",
+            LocaliserConfig {
+                shape_max_radius_mm: f64::INFINITY,
+                ..LocaliserConfig::default()
+            },
+        ),
+        (
+            "route_penalty",
+            LocaliserConfig {
+                route_penalty: f64::NAN,
+                ..LocaliserConfig::default()
+            },
+        ),
+        (
+            "switch_margin",
+            LocaliserConfig {
+                switch_margin: -1.0,
+                ..LocaliserConfig::default()
+            },
+        ),
     ] {
         match Localiser::new(g.clone(), &frontal, config) {
             Err(TsmError::BadConfig { field: f, .. }) => assert_eq!(f, field),
@@ -296,4 +324,93 @@ fn a_lost_track_is_recovered_by_a_global_search() {
     assert!(l.relocalised);
     assert_eq!(l.node, truth);
     assert!(loc.reset(Some(g.len())).is_err());
+}
+
+/// The test tree with the carotid fork replaced: `rica` and `reca` leave the rcca's end at
+/// (20, 0, 402) for the given end points.
+fn fork_graph(rica_to: [f64; 3], reca_to: [f64; 3]) -> Arc<TreeGraph> {
+    let mut parts = test_parts();
+    for (i, to) in [(3, rica_to), (4, reca_to)] {
+        let b = &parts.branches[i];
+        parts.branches[i] = common::line(
+            &b.name,
+            Some("rcca"),
+            98.0,
+            [20.0, 0.0, 402.0],
+            to,
+            50,
+            b.radii_mm[0],
+        );
+    }
+    Arc::new(TreeGraph::new(&parts.build().unwrap(), 1.0).unwrap())
+}
+
+/// Follows a tip along the route to `branch` at `arc_mm` (2 mm a step) and returns the branch
+/// of every localisation from 15 mm into that branch on.
+fn follow(loc: &mut Localiser, g: &TreeGraph, branch: &str, arc_mm: f64) -> Vec<String> {
+    loc.reset(Some(g.insertion())).unwrap();
+    let target = g.node_at(branch, arc_mm).unwrap();
+    let mut seen = Vec::new();
+    for &n in route(g, target).iter().step_by(2) {
+        let l = loc.update(&tracked(g, n, [0.0, 0.0]));
+        if g.branch_name(g.node(n).branch) == branch && g.node(n).arc_mm >= 15.0 {
+            seen.push(g.branch_name(g.node(l.node).branch).to_owned());
+        }
+    }
+    seen
+}
+
+#[test]
+fn the_wires_shape_tells_a_foreshortened_branch_from_its_overlapping_sibling() {
+    // Past the fork the reca runs straight up in the image plane and the rica up and back out
+    // of it: in the frontal view the rica's first 28 mm of image lie on the reca's, but look
+    // 0.57 times as long per mm of vessel, as the wire in it does.
+    let g = fork_graph([20.0, 40.0, 430.0], [20.0, 0.0, 470.0]);
+    let mut loc = Localiser::new(g.clone(), &frontal, LocaliserConfig::default()).unwrap();
+    // Even with the plan's route through the reca: the shape outweighs the route prior.
+    loc.set_route(Some(g.node_at("reca", 40.0).unwrap()))
+        .unwrap();
+    let seen = follow(&mut loc, &g, "rica", 40.0);
+    assert!(seen.len() >= 10);
+    assert!(seen.iter().all(|b| b == "rica"), "{seen:?}");
+    // And a wire in the reca, whose image is as long as the reca's, stays in the reca.
+    loc.set_route(Some(g.node_at("rica", 40.0).unwrap()))
+        .unwrap();
+    let seen = follow(&mut loc, &g, "reca", 40.0);
+    assert!(seen.iter().all(|b| b == "reca"), "{seen:?}");
+    // Without the shape term the tip's image fits both and the route decides: the wrong way.
+    let blind = LocaliserConfig {
+        shape_weight: 0.0,
+        ..LocaliserConfig::default()
+    };
+    let mut loc = Localiser::new(g.clone(), &frontal, blind).unwrap();
+    loc.set_route(Some(g.node_at("reca", 40.0).unwrap()))
+        .unwrap();
+    let seen = follow(&mut loc, &g, "rica", 40.0);
+    assert!(seen.iter().all(|b| b == "reca"), "{seen:?}");
+}
+
+#[test]
+fn the_planned_route_decides_where_the_image_cannot() {
+    // The two branches are mirror images in depth (y = +-30 mm): identical in the frontal
+    // view, shape and all. The route to the plan's target picks the one it leads through.
+    let g = fork_graph([20.0, 30.0, 460.0], [20.0, -30.0, 460.0]);
+    let mut loc = Localiser::new(g.clone(), &frontal, LocaliserConfig::default()).unwrap();
+    for branch in ["rica", "reca"] {
+        loc.set_route(Some(g.node_at(branch, 50.0).unwrap()))
+            .unwrap();
+        let seen = follow(&mut loc, &g, branch, 50.0);
+        assert!(seen.len() >= 10);
+        assert!(seen.iter().all(|b| b == branch), "{branch}: {seen:?}");
+    }
+    // A wire that went the other way is followed once the image shows it (the test tree's
+    // branches diverge in the image): the prior does not hold the localisation on the route.
+    let g = Arc::new(TreeGraph::new(&test_tree(), 1.0).unwrap());
+    let mut loc = Localiser::new(g.clone(), &frontal, LocaliserConfig::default()).unwrap();
+    loc.set_route(Some(g.node_at("rica", 30.0).unwrap()))
+        .unwrap();
+    let seen = follow(&mut loc, &g, "reca", 30.0);
+    assert!(seen.iter().all(|b| b == "reca"), "{seen:?}");
+    assert!(loc.set_route(Some(g.len())).is_err());
+    loc.set_route(None).unwrap();
 }
