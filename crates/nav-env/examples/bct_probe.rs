@@ -7,7 +7,10 @@
 //!
 //! `cargo run --release -p nav-env --example bct_probe -- assets/vessels/patient-01.json`
 //! (`SUB=4` in the environment: four physics substeps per control step instead of one; `MU=0`:
-//! frictionless).
+//! frictionless; `REG=`, `ITER=`, `REQ=`: the regulariser (N/mm), the Newton iteration cap and
+//! the lumen re-query distance (mm); `TRACE=BEFORE,SPEED,ROT`: one line a control step for that
+//! case instead, with the tip's distance from the BCT's and the arch's centerlines relative to
+//! their radii and the solver's status).
 
 use rod_sim::{Action, DeviceAction, DeviceId, DeviceSet, SimParams, Simulator, TubeNetwork, V3};
 
@@ -46,6 +49,69 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     if let Ok(mu) = std::env::var("MU") {
         params.friction_coefficient = mu.parse().map_err(|_| format!("MU={mu} is not a number"))?;
+    }
+    if let Ok(reg) = std::env::var("REG") {
+        params.regulariser_n_per_mm = reg
+            .parse()
+            .map_err(|_| format!("REG={reg} is not a number"))?;
+    }
+    if let Ok(n) = std::env::var("ITER") {
+        params.solver.max_iterations = n.parse().map_err(|_| format!("ITER={n} is not a count"))?;
+    }
+    if let Ok(q) = std::env::var("REQ") {
+        params.solver.requery_distance_mm =
+            q.parse().map_err(|_| format!("REQ={q} is not a number"))?;
+    }
+    // `TRACE=BEFORE,SPEED,ROT`: one line a control step for that case (tip depth, the tip's
+    // distance from the BCT's and the arch's centerlines relative to their radii).
+    let trace: Option<(f64, f64, f64)> = match std::env::var("TRACE") {
+        Ok(v) => {
+            let f: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
+            if f.len() != 3 {
+                return Err(format!("TRACE={v}: want BEFORE,SPEED,ROT").into());
+            }
+            Some((f[0], f[1], f[2]))
+        }
+        Err(_) => None,
+    };
+    let rel = |b: usize, p: V3| {
+        let br = &net.branches()[b];
+        br.points
+            .iter()
+            .zip(&br.radii)
+            .map(|(q, r)| (*q - p).norm() / r)
+            .fold(f64::MAX, f64::min)
+    };
+    let arch = net.branch_index("aortic_arch").ok_or("no aortic_arch")?;
+    if let Some((before, speed, rot)) = trace {
+        let mut sim = Simulator::new(net.clone(), devices.clone(), params);
+        let wire = origin - before;
+        sim.place_along(&route, [wire, wire - 60.0], [rot, 0.0]);
+        for k in 0..(600.0 / speed) as usize {
+            let r = sim.step(&Action {
+                guidewire: DeviceAction {
+                    translation_mm_s: speed,
+                    rotation_deg_s: 0.0,
+                },
+                catheter: DeviceAction::default(),
+            });
+            let tip = sim.tip_position(DeviceId::Guidewire);
+            let n = sim.device_nodes(DeviceId::Guidewire);
+            let back = n[n.len().saturating_sub(6)];
+            println!(
+                "{k:3} ins {:6.1} depth {:5.1} tip d/r bct {:.2} arch {:.2}; 5 nodes back bct {:.2} arch {:.2}; {:?} it {} F {:.3}",
+                sim.insertion_mm(DeviceId::Guidewire),
+                cum[nearest(tip)] - origin,
+                rel(bct, tip),
+                rel(arch, tip),
+                rel(bct, back),
+                rel(arch, back),
+                r.status,
+                r.iterations,
+                r.proximal_force_n
+            );
+        }
+        return Ok(());
     }
     println!("{path}: {substeps} substep(s) per control step; tip depth from the BCT take-off, mm");
     for before in [9.0, 19.0, 33.0] {
