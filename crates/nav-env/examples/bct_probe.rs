@@ -3,16 +3,20 @@
 //! before the BCT's take-off from the arch centerline and the catheter 60 mm behind it; then the
 //! wire pushed at 12 mm/s for 60 steps, at 40 mm/s for 17 steps, or both devices at 8 mm/s, for
 //! eight tip rotations. Prints how far along the route the wire tip starts and ends (mm from the
-//! take-off; it is past the arch wall, inside the trunk proper, from ~16 mm).
+//! take-off; it is past the arch wall, inside the trunk proper, from ~16 mm; a tip in another
+//! branch counts from the route point nearest to it) and the first letters of the branch that
+//! holds it (`bct`, `rcca`: entered; `lcca`: the next branch along the arch).
 //!
 //! `cargo run --release -p nav-env --example bct_probe -- assets/vessels/patient-01.json`
 //! (`SUB=4` in the environment: four physics substeps per control step instead of one; `MU=0`:
 //! frictionless; `REG=`, `ITER=`, `REQ=`: the regulariser (N/mm), the Newton iteration cap and
-//! the lumen re-query distance (mm); `TRACE=BEFORE,SPEED,ROT`: one line a control step for that
+//! the lumen re-query distance (mm); `MOUTH=1`: the lumen's mouth-wide search; `TRACE=BEFORE,SPEED,ROT`: one line a control step for that
 //! case instead, with the tip's distance from the BCT's and the arch's centerlines relative to
 //! their radii and the solver's status).
 
-use rod_sim::{Action, DeviceAction, DeviceId, DeviceSet, SimParams, Simulator, TubeNetwork, V3};
+use rod_sim::{
+    Action, DeviceAction, DeviceId, DeviceSet, Lumen, SimParams, Simulator, TubeNetwork, V3,
+};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = std::env::args()
@@ -25,7 +29,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Err(_) => 1,
     };
     let tree = vessel_tree::VesselTree::load(&path)?;
-    let net = TubeNetwork::from_vessel_tree(&tree)?;
+    let net = TubeNetwork::from_vessel_tree(&tree)?
+        .with_mouth_search(std::env::var("MOUTH").is_ok_and(|v| v == "1"));
     let route = net.route_to("rcca").ok_or("no route to rcca")?;
     let bct = net.branch_index("bct").ok_or("no branch called bct")?;
     let takeoff = net.branches()[bct].points[0];
@@ -141,7 +146,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         },
                     });
                 }
-                line += &format!(" {rot:>3}: {d0:>3.0}->{:<3.0}", depth(&sim));
+                let tip = sim.tip_position(DeviceId::Guidewire);
+                let hint = sim.state().hints.last().copied().unwrap_or_default();
+                let branch = &net.branches()[net.query(tip, hint).hint.branch as usize].name;
+                let short: String = branch.chars().take(4).collect();
+                line += &format!(" {rot:>3}: {d0:>3.0}->{:<3.0}{short:<4}", depth(&sim));
             }
             println!("{line}");
         }

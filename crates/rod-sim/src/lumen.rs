@@ -246,8 +246,15 @@ pub struct TubeBranch {
 #[derive(Debug, Clone, PartialEq)]
 pub struct TubeNetwork {
     branches: Vec<TubeBranch>,
-    /// children[b] = (child branch, parent segment of its take-off), in branch order.
-    children: Vec<Vec<(u32, u32)>>,
+    /// children[b] = (child branch, parent segment of its take-off, last child segment of its
+    /// mouth), in branch order. The mouth is the child's first stretch, which lies inside the
+    /// parent's lumen (a child's centerline starts on its parent's, so a side branch's first
+    /// `r_parent` mm or so are inside the parent).
+    children: Vec<Vec<(u32, u32, u32)>>,
+    /// mouth[b] = last segment of branch `b`'s mouth (0 for a root).
+    mouth: Vec<u32>,
+    /// Whether the local search covers whole mouths ([`TubeNetwork::with_mouth_search`]).
+    mouth_search: bool,
     entry: Entry,
     /// Leaf branches: their last point is a closed end.
     is_leaf: Vec<bool>,
@@ -360,9 +367,19 @@ impl TubeNetwork {
             });
         }
         let mut children = vec![Vec::new(); out.len()];
+        let mut mouth = vec![0u32; out.len()];
         for (i, b) in out.iter().enumerate() {
             if let Some((p, seg)) = b.parent {
-                children[p as usize].push((i as u32, seg));
+                let parent = &out[p as usize];
+                let inside = |q: V3| {
+                    let (s, d) = nearest_segment(parent, q);
+                    d < parent.radii[s].max(parent.radii[s + 1])
+                };
+                let m = (0..b.points.len() - 1)
+                    .take_while(|&s| inside(b.points[s + 1]))
+                    .count();
+                children[p as usize].push((i as u32, seg, m as u32));
+                mouth[i] = m as u32;
             }
         }
         let is_leaf: Vec<bool> = children.iter().map(|c| c.is_empty()).collect();
@@ -393,6 +410,8 @@ impl TubeNetwork {
         let mut net = TubeNetwork {
             branches: out,
             children,
+            mouth,
+            mouth_search: false,
             entry: Entry {
                 point: entry_point,
                 direction: entry_direction.normalized_or(V3::new(0.0, 0.0, 1.0)),
@@ -403,6 +422,21 @@ impl TubeNetwork {
         };
         net.entry.hint = net.global(entry_point).hint;
         Ok(net)
+    }
+
+    /// Switches the local lumen search to cover each side branch's whole mouth (its first
+    /// stretch, inside the parent's lumen) from the parent, and the parent from anywhere in the
+    /// mouth. Off (the default), a child is offered from the parent only over its first 4
+    /// segments and the parent from the child's first 4, while a node at the parent's wall next
+    /// to an ostium lies ~r_parent mm along the child's centerline: such a node keeps the
+    /// parent's wall cylinder and slides across the ostium (a wire tip enters a side branch only
+    /// when one increment puts it 2 mm outside the parent's wall, so entry depends on the load
+    /// increment; README, known limits (iv)). On, entry follows the tip's rotation at any
+    /// increment and the wall-force artefacts at ostia go; off stays the default until nav-env's
+    /// expert and the TSM are re-tuned on it (the README gives the table measured with it on).
+    pub fn with_mouth_search(mut self, on: bool) -> TubeNetwork {
+        self.mouth_search = on;
+        self
     }
 
     /// Builds the network of a vessel tree: every branch with its radii and parent, and the
@@ -533,10 +567,23 @@ impl TubeNetwork {
         (floor, known): (f64, (usize, usize)),
         best: &mut (usize, usize, f64),
     ) {
+        self.scan_range(b, center - WINDOW, center + WINDOW, p, (floor, known), best);
+    }
+
+    /// [`Self::scan_window`] over segments `lo..=hi` (clamped to the branch).
+    fn scan_range(
+        &self,
+        b: usize,
+        lo: i64,
+        hi: i64,
+        p: V3,
+        (floor, known): (f64, (usize, usize)),
+        best: &mut (usize, usize, f64),
+    ) {
         let segs = &self.segments[b];
         let nseg = segs.len() as i64;
-        let lo = (center - WINDOW).max(0);
-        let hi = (center + WINDOW).min(nseg - 1);
+        let lo = lo.max(0);
+        let hi = hi.min(nseg - 1);
         for s in lo..=hi {
             let c = if (b, s as usize) == known {
                 floor
@@ -561,6 +608,14 @@ impl TubeNetwork {
         }
     }
 
+    fn mouth_of(&self, mouth: u32) -> i64 {
+        if self.mouth_search {
+            i64::from(mouth)
+        } else {
+            0
+        }
+    }
+
     fn local(&self, p: V3, hint: LumenHint) -> (LumenHit, f64) {
         let mut best = (usize::MAX, 0usize, f64::NEG_INFINITY);
         let b = (hint.branch as usize).min(self.branches.len() - 1);
@@ -574,13 +629,16 @@ impl TubeNetwork {
         };
         self.scan_window(b, seg, p, floor, &mut best);
         if let Some((pb, ps)) = self.branches[b].parent
-            && seg <= WINDOW
+            && seg <= self.mouth_of(self.mouth[b]) + WINDOW
         {
             self.scan_window(pb as usize, ps as i64, p, floor, &mut best);
         }
-        for &(child, ps) in &self.children[b] {
+        for &(child, ps, mouth) in &self.children[b] {
             if (ps as i64 - seg).abs() <= WINDOW + 1 {
-                self.scan_window(child as usize, 0, p, floor, &mut best);
+                // The whole mouth: a node at the parent's wall next to the ostium is
+                // `r_parent` mm along the child's centerline, beyond its first few segments.
+                let hi = self.mouth_of(mouth) + WINDOW;
+                self.scan_range(child as usize, 0, hi, p, floor, &mut best);
             }
         }
         if best.0 == usize::MAX {

@@ -291,3 +291,65 @@ fn route_from_the_femoral_leaf_climbs_to_the_arch_and_descends_into_the_rcca() {
         assert!(net.global_clearance(*p) > -0.5);
     }
 }
+
+/// Patient-01, wire tip 9 mm before the brachiocephalic trunk's take-off along the route to the
+/// right common carotid, catheter 60 mm behind, bend rotated by `rotation_deg`; the wire pushed at
+/// 12 mm/s for 8 s with `substeps` solves per control step. Returns the branch holding the tip.
+fn slow_push_at_the_bct(mouth_search: bool, rotation_deg: f64, substeps: u32) -> String {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/vessels/patient-01.json"
+    );
+    let tree = vessel_tree::VesselTree::load(path).unwrap();
+    let net = TubeNetwork::from_vessel_tree(&tree)
+        .unwrap()
+        .with_mouth_search(mouth_search);
+    let route = net.route_to("rcca").unwrap();
+    let takeoff = net.branches()[net.branch_index("bct").unwrap()].points[0];
+    let mut along = 0.0;
+    let mut origin = (f64::INFINITY, 0.0);
+    for w in route.windows(2) {
+        if (w[0] - takeoff).norm() < origin.0 {
+            origin = ((w[0] - takeoff).norm(), along);
+        }
+        along += (w[1] - w[0]).norm();
+    }
+    let params = SimParams {
+        substeps,
+        ..SimParams::default()
+    };
+    let mut sim = Simulator::new(net.clone(), DeviceSet::preset("realistic").unwrap(), params);
+    let wire = origin.1 - 9.0;
+    sim.place_along(&route, [wire, wire - 60.0], [rotation_deg, 0.0]);
+    for _ in 0..60 {
+        sim.step(&push(12.0, 0.0, 0.0));
+    }
+    let b = branch_of_tip(&sim, &net);
+    eprintln!(
+        "mouth search {mouth_search}, rotation {rotation_deg} deg, {substeps} substep(s) -> {b}"
+    );
+    b
+}
+
+#[test]
+fn with_the_mouth_wide_search_slow_pushes_steer_into_the_bct_at_any_load_increment() {
+    // Increments of 1.6 mm (one substep) and 0.4 mm (four): towards the trunk the tip enters
+    // it, away it passes along the arch. The default search offers the trunk's tube only over
+    // its first 4 segments, and these pushes never enter (rod-sim README, known limits (iv)).
+    // From 19 mm before, four substeps take the tip past the trunk into the left common carotid
+    // instead (`bct_probe`): which branch a tip pointed upwards catches still depends on the
+    // start and the increment, not whether it catches one.
+    let aorta = [
+        "ascending_aorta",
+        "aortic_arch",
+        "descending_thoracic_aorta",
+    ];
+    let trunk = ["bct", "rcca", "rsa"];
+    for substeps in [1, 4] {
+        let towards = slow_push_at_the_bct(true, 180.0, substeps);
+        assert!(trunk.contains(&towards.as_str()), "towards: {towards}");
+        let away = slow_push_at_the_bct(true, 0.0, substeps);
+        assert!(aorta.contains(&away.as_str()), "away: {away}");
+    }
+    assert!(aorta.contains(&slow_push_at_the_bct(false, 180.0, 1).as_str()));
+}
