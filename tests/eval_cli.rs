@@ -51,6 +51,46 @@ fn expert_json_is_stable_for_a_fixed_seed() {
 }
 
 #[test]
+fn the_mouth_wide_lumen_search_is_a_recorded_physics_switch() {
+    // A2R from the descending aorta: with rod-sim's mouth-wide search the expert's probes
+    // enter the brachiocephalic trunk differently, so the episode differs, and the report says
+    // which search ran.
+    let args = [
+        "eval",
+        "--agents",
+        "expert",
+        "--task",
+        "A2R",
+        "--episodes",
+        "1",
+        "--max-steps",
+        "300",
+        "--json",
+    ];
+    let off = hmmarl(&args);
+    assert!(
+        off.status.success(),
+        "{}",
+        String::from_utf8_lossy(&off.stderr)
+    );
+    let mut with = args.to_vec();
+    with.push("--mouth-search");
+    let on = hmmarl(&with);
+    assert!(
+        on.status.success(),
+        "{}",
+        String::from_utf8_lossy(&on.stderr)
+    );
+    let (off, on): (serde_json::Value, serde_json::Value) = (
+        serde_json::from_slice(&off.stdout).unwrap(),
+        serde_json::from_slice(&on.stdout).unwrap(),
+    );
+    assert_eq!(off["mouth_search"], false);
+    assert_eq!(on["mouth_search"], true);
+    assert_ne!(off["episodes"], on["episodes"]);
+}
+
+#[test]
 fn markdown_table_and_compare() {
     let dir = tempfile::tempdir().unwrap();
     let report = dir.path().join("a.json");

@@ -95,6 +95,10 @@ struct RunArgs {
     /// Device preset name (realistic, paper) or a device TOML file.
     #[arg(long, default_value = "realistic")]
     devices: String,
+    /// rod-sim's mouth-wide lumen search (slow pushes can enter side branches; the expert and
+    /// the localiser are tuned without it: rod-sim README, known limits iv).
+    #[arg(long)]
+    mouth_search: bool,
     /// Print the JSON report instead of the Markdown table.
     #[arg(long)]
     json: bool,
@@ -114,6 +118,9 @@ struct Report {
     /// The device set's name (reports before this field count as the default preset's).
     #[serde(default = "default_devices")]
     devices: String,
+    /// Whether rod-sim's mouth-wide lumen search was on (absent in older reports: off).
+    #[serde(default)]
+    mouth_search: bool,
     seed: u64,
     episodes_per_task: u32,
     max_steps: u32,
@@ -160,6 +167,7 @@ fn evaluate(args: RunArgs) -> anyhow::Result<()> {
     }
     let mut options = EnvOptions::evaluation();
     options.devices = super::sim::load_devices(&args.devices)?;
+    options.mouth_search = args.mouth_search;
     options.mode = match args.mode {
         ModeArg::Hm => Mode::Hm,
         ModeArg::Sa => Mode::Sa,
@@ -192,6 +200,7 @@ fn evaluate(args: RunArgs) -> anyhow::Result<()> {
         agents: args.agents.clone(),
         mode: args.mode,
         devices: args.devices.clone(),
+        mouth_search: args.mouth_search,
         seed: args.seed,
         episodes_per_task: args.episodes,
         max_steps: options.limits.max_steps,

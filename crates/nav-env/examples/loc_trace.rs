@@ -4,7 +4,7 @@
 //! ```sh
 //! cargo run --release -p nav-env --example loc_trace -- \
 //!     [--task A2L]... [--anatomy patient-01]... [--episodes 5] [--seed 0] [--noise 0.5] \
-//!     [--steps] [--dump FILE] [--localiser FIELD=VALUE]...
+//!     [--steps] [--dump FILE] [--localiser FIELD=VALUE]... [--mouth-search]
 //! ```
 //!
 //! Per task it prints the agreement pooled over steps (as `hmmarl eval` does), how many of the
@@ -39,6 +39,7 @@ struct Args {
     dump: Option<String>,
     /// `--localiser FIELD=VALUE` overrides of the localiser's configuration.
     localiser: Vec<(String, f64)>,
+    mouth_search: bool,
 }
 
 fn parse() -> Result<Args, Box<dyn std::error::Error>> {
@@ -51,6 +52,7 @@ fn parse() -> Result<Args, Box<dyn std::error::Error>> {
         steps: false,
         dump: None,
         localiser: Vec::new(),
+        mouth_search: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -70,6 +72,7 @@ fn parse() -> Result<Args, Box<dyn std::error::Error>> {
             "--noise" => a.noise_mm = value()?.parse()?,
             "--steps" => a.steps = true,
             "--dump" => a.dump = Some(value()?),
+            "--mouth-search" => a.mouth_search = true,
             "--localiser" => {
                 let v = value()?;
                 let (field, x) = v
@@ -124,6 +127,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         config[field] = serde_json::json!(x);
     }
     options.localiser = serde_json::from_value(config)?;
+    options.mouth_search = args.mouth_search;
     // `--dump FILE`: the graph (projected with the C-arm) and every step's tracked points,
     // truth and localisation, one record a line, for replaying localisers offline.
     let mut dump = match &args.dump {

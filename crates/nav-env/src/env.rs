@@ -109,6 +109,9 @@ pub struct EnvOptions {
     pub max_penetration_mm: f64,
     /// Steps the expert may take to produce a start state.
     pub start_state_steps: u32,
+    /// rod-sim's mouth-wide lumen search (`TubeNetwork::with_mouth_search`): slow pushes can
+    /// enter side branches. Off by default: the expert and the localiser are tuned without it.
+    pub mouth_search: bool,
 }
 
 impl EnvOptions {
@@ -130,6 +133,7 @@ impl EnvOptions {
             expert: ExpertConfig::default(),
             max_penetration_mm: 3.0,
             start_state_steps: 1500,
+            mouth_search: false,
         }
     }
 
@@ -154,7 +158,7 @@ struct World {
 }
 
 impl World {
-    fn new(tree: VesselTree, carm: &CArm) -> Result<Self, NavError> {
+    fn new(tree: VesselTree, carm: &CArm, mouth_search: bool) -> Result<Self, NavError> {
         let anatomy = tree.name().to_owned();
         let graph = Arc::new(TreeGraph::new(&tree, 1.0).map_err(|source| NavError::Tree {
             anatomy: anatomy.clone(),
@@ -174,13 +178,12 @@ impl World {
             })
             .collect();
         let ins = tree.insertion();
-        let network =
-            TubeNetwork::new(branches, v3(&ins.point_mm), v3v(&ins.direction)).map_err(|e| {
-                NavError::Simulator {
-                    anatomy: anatomy.clone(),
-                    message: e.to_string(),
-                }
-            })?;
+        let network = TubeNetwork::new(branches, v3(&ins.point_mm), v3v(&ins.direction))
+            .map_err(|e| NavError::Simulator {
+                anatomy: anatomy.clone(),
+                message: e.to_string(),
+            })?
+            .with_mouth_search(mouth_search);
         let bounds = ImageBounds::from_points(
             graph.nodes().iter().map(|n| carm.project(v3(&n.point_mm))),
             BOUNDS_MARGIN,
@@ -373,7 +376,7 @@ impl NavEnv {
                 check(field, lo, lo >= 0.0 && hi >= lo && hi.is_finite())?;
             }
         }
-        let base = Arc::new(World::new(tree, &options.carm)?);
+        let base = Arc::new(World::new(tree, &options.carm, options.mouth_search)?);
         Ok(Self {
             options,
             base,
@@ -421,7 +424,7 @@ impl NavEnv {
                     anatomy: self.anatomy().to_owned(),
                     message: e.to_string(),
                 })?;
-            Arc::new(World::new(tree, &o.carm)?)
+            Arc::new(World::new(tree, &o.carm, o.mouth_search)?)
         } else {
             self.base.clone()
         };
