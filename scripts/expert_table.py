@@ -20,12 +20,13 @@ TASKS = ["A1", "A2R", "A2L", "A3R", "A3L", "A12R", "A23R", "A123R", "A12L", "A23
 ANATOMIES = [f"patient-{i:02d}" for i in range(1, 11)] + ["phantom"]
 
 
-def run(binary, anatomy, episodes, seed, out):
+def run(binary, anatomy, episodes, seed, out, extra):
     path = out / f"{anatomy}.json"
     cmd = [binary, "eval", "--agents", "expert", "--mode", "hm", "--anatomy", anatomy,
            "--episodes", str(episodes), "--seed", str(seed), "--json", "--out", str(path)]
     for t in TASKS:
         cmd += ["--task", t]
+    cmd += extra
     done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     if done.returncode != 0:
         raise SystemExit(f"{anatomy}: hmmarl eval failed ({done.returncode}): {done.stderr.strip()}")
@@ -40,11 +41,14 @@ def main():
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/expert"))
     ap.add_argument("--anatomy", action="append", help="subset of anatomies (repeatable)")
+    ap.add_argument("--mouth-search", action="store_true",
+                    help="rod-sim's mouth-wide lumen search (hmmarl eval --mouth-search)")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     anatomies = args.anatomy or ANATOMIES
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        reports = dict(pool.map(lambda a: run(args.binary, a, args.episodes, args.seed, args.out), anatomies))
+        reports = dict(pool.map(lambda a: run(args.binary, a, args.episodes, args.seed, args.out,
+                                    ["--mouth-search"] if args.mouth_search else []), anatomies))
     short = [a.replace("patient-", "p") for a in anatomies]
     print("| Task | " + " | ".join(short) + " | all |")
     print("|---|" + "---|" * (len(anatomies) + 1))
