@@ -246,12 +246,11 @@ pub struct TubeBranch {
 #[derive(Debug, Clone, PartialEq)]
 pub struct TubeNetwork {
     branches: Vec<TubeBranch>,
-    /// children[b] = (child branch, parent segment of its take-off, last child segment of its
-    /// mouth), in branch order. The mouth is the child's first stretch, which lies inside the
-    /// parent's lumen (a child's centerline starts on its parent's, so a side branch's first
-    /// `r_parent` mm or so are inside the parent).
-    children: Vec<Vec<(u32, u32, u32)>>,
-    /// mouth[b] = last segment of branch `b`'s mouth (0 for a root).
+    /// children[b] = (child branch, parent segment of its take-off), in branch order.
+    children: Vec<Vec<(u32, u32)>>,
+    /// mouth[b] = last segment of branch `b`'s mouth (0 for a root): its first stretch, inside
+    /// the parent's lumen (a child's centerline starts on its parent's, so a side branch's first
+    /// `r_parent` mm or so lie inside the parent).
     mouth: Vec<u32>,
     /// Whether the local search covers whole mouths ([`TubeNetwork::with_mouth_search`]).
     mouth_search: bool,
@@ -378,7 +377,7 @@ impl TubeNetwork {
                 let m = (0..b.points.len() - 1)
                     .take_while(|&s| inside(b.points[s + 1]))
                     .count();
-                children[p as usize].push((i as u32, seg, m as u32));
+                children[p as usize].push((i as u32, seg));
                 mouth[i] = m as u32;
             }
         }
@@ -633,11 +632,11 @@ impl TubeNetwork {
         {
             self.scan_window(pb as usize, ps as i64, p, floor, &mut best);
         }
-        for &(child, ps, mouth) in &self.children[b] {
+        for &(child, ps) in &self.children[b] {
             if (ps as i64 - seg).abs() <= WINDOW + 1 {
                 // The whole mouth: a node at the parent's wall next to the ostium is
                 // `r_parent` mm along the child's centerline, beyond its first few segments.
-                let hi = self.mouth_of(mouth) + WINDOW;
+                let hi = self.mouth_of(self.mouth[child as usize]) + WINDOW;
                 self.scan_range(child as usize, 0, hi, p, floor, &mut best);
             }
         }

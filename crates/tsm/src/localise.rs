@@ -436,14 +436,12 @@ impl Localiser {
             // assigned to does not keep it merely by having been first. Not where the held
             // vessel is wide: a tip at the arch wall fits the image of a side branch's mouth
             // better than the arch's while in the arch, which is what staying is for.
-            let narrow =
-                |n: NodeId| self.graph.node(n).radius_mm <= self.config.shape_max_radius_mm;
-            if narrow(held.0) {
+            if self.narrow(held.0) {
                 let other = self.best_of(
                     candidates
                         .iter()
                         .copied()
-                        .filter(|&(n, _)| self.vessel[n] != vessel && narrow(n) && holds(n)),
+                        .filter(|&(n, _)| self.vessel[n] != vessel && self.narrow(n) && holds(n)),
                     tracked,
                 );
                 if other.1 + self.config.switch_margin < held.1 {
@@ -466,6 +464,12 @@ impl Localiser {
             residual,
             relocalised: false,
         }
+    }
+
+    /// Whether `node`'s lumen is narrow enough for the wire to lie along it
+    /// (`shape_max_radius_mm`).
+    fn narrow(&self, node: NodeId) -> bool {
+        self.graph.node(node).radius_mm <= self.config.shape_max_radius_mm
     }
 
     /// Length of the image of the 4 mm of centerline behind `node` (shorter than 4 mm where
@@ -491,6 +495,8 @@ impl Localiser {
         tracked: &[[f64; 2]; 3],
     ) -> (NodeId, f64) {
         let mut best = (self.current.unwrap_or(0), f64::INFINITY);
+        // The image of the wire's last 2 * point_spacing_mm, for the shape term.
+        let wire = [tracked[0][0] - tracked[2][0], tracked[0][1] - tracked[2][1]];
         for (n, moved_mm) in candidates {
             // Fits relative to the lumen: a tip riding the wall of the 25 mm wide arch is 12 mm
             // from the arch's centerline but inside the arch, while the first nodes of a side
@@ -499,13 +505,12 @@ impl Localiser {
             let rel = |m: NodeId, p: &[f64; 2]| {
                 dist(&self.projected[m], p) / self.graph.node(m).radius_mm
             };
-            let shape = if self.graph.node(n).radius_mm > self.config.shape_max_radius_mm {
-                0.0
-            } else {
+            let shape = if self.narrow(n) {
                 let (a, b) = (&self.projected[n], &self.projected[self.back2[n]]);
-                let w = [tracked[0][0] - tracked[2][0], tracked[0][1] - tracked[2][1]];
                 let c = [a[0] - b[0], a[1] - b[1]];
-                dist(&w, &c) / (2.0 * self.config.point_spacing_mm)
+                dist(&wire, &c) / (2.0 * self.config.point_spacing_mm)
+            } else {
+                0.0
             };
             let off = if self.on_route[self.vessel[n]] {
                 0.0
