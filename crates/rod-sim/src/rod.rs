@@ -193,6 +193,9 @@ pub struct RodSolver {
     tangents: Vec<V3>,
     /// Where each node's wall cylinder was last queried (this solve).
     query_at: Vec<V3>,
+    /// Per node, the rod's normal force on its wall at the last assembly, N (see
+    /// [`RodSolver::normal_forces`]).
+    normal_force: Vec<f64>,
     /// Per solve, fixed: bending coefficient `EI / lbar` per vertex, `1 / l` and stretch
     /// stiffness per edge (the same expressions the loops evaluated, computed once).
     bend_k: Vec<f64>,
@@ -503,6 +506,9 @@ impl RodSolver {
         }
         // Node terms.
         let eps = p.params.friction_smoothing_mm;
+        let g0 = p.params.barrier_distance_mm;
+        self.normal_force.clear();
+        self.normal_force.resize(n, 0.0);
         for i in f..n {
             let dx = x[i] - p.anchor[i];
             e += 0.5 * p.regulariser[i] * dx.norm2();
@@ -513,6 +519,21 @@ impl RodSolver {
                 let mut r = x[i] - w.center;
                 r -= w.tangent * w.tangent.dot(r);
                 let d = r.norm();
+                if w.allowed - d < g0 && d > 0.0 {
+                    // By now the gradient holds this node's bending, stretch and regulariser
+                    // parts (the edge loops ran first); with the external load, their outward
+                    // normal part is what the node presses on its wall with.
+                    let k = 3 * (i - f);
+                    let mut push =
+                        -V3::new(self.gradient[k], self.gradient[k + 1], self.gradient[k + 2]);
+                    if !p.external_force.is_empty() {
+                        push += p.external_force[i];
+                    }
+                    let nf = push.dot(r * (1.0 / d)).max(0.0);
+                    if nf.is_finite() {
+                        self.normal_force[i] = nf;
+                    }
+                }
                 let (eb, db, ddb) = barrier(p.params, w.allowed - d);
                 e += eb;
                 if db != 0.0 && d > 0.0 {
@@ -580,6 +601,23 @@ impl RodSolver {
         let ia = 3 * (a - fixed);
         for r in 0..3 {
             self.hessian.add(ia + r, ia + r, v);
+        }
+    }
+
+    /// The rod's normal force on its wall per node, N, at the start of the last Newton iteration
+    /// of [`RodSolver::solve`]: the outward normal part of the bending, stretch, regulariser and
+    /// external forces on a node within the barrier distance of its wall cylinder, 0 elsewhere
+    /// and at fixed nodes. At equilibrium it equals the barrier's pull; unlike the barrier's
+    /// derivative (`kappa g0^2 / g`, unbounded near the wall: 10-60 N at solves that stopped
+    /// early with a node micrometres from its cylinder) it is bounded by the bending and
+    /// stretch the rod carries.
+    pub fn normal_forces(&self, p: &RodProblem, x: &[V3], out: &mut [f64]) {
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = if i < p.fixed || i >= x.len() {
+                0.0
+            } else {
+                self.normal_force.get(i).copied().unwrap_or(0.0)
+            };
         }
     }
 

@@ -9,7 +9,8 @@ use rod_sim::{DeviceSet, TubeNetwork};
 /// non-negative and of the order the statics allow, while the devices do press on the wall.
 /// Bound: both shafts together (EI about 370 N mm^2) bent to the arch's ~30 mm radius carry a
 /// moment EI/R of about 12 N mm; over node spacings of 8-16 mm the wall reactions are 0.75-1.5 N
-/// (measured: median 0.73 N, worst 1.31 N over these 60 steps).
+/// (measured: worst 0.88 N over these 60 steps with the reported force the smaller of the rod's
+/// normal force and the barrier's pull; 1.31 N with the barrier's pull alone).
 #[test]
 fn wall_force_in_the_arch_stays_physical() {
     let tree = vessel_tree::VesselTree::load(concat!(
@@ -35,7 +36,7 @@ fn wall_force_in_the_arch_stays_physical() {
         }
     }
     eprintln!("worst wall force {worst} N, {touching_steps}/60 steps touching");
-    assert!(worst < 2.5, "worst wall force {worst} N");
+    assert!(worst < 1.5, "worst wall force {worst} N");
     assert!(
         touching_steps > 30,
         "the devices should touch the wall on most steps"

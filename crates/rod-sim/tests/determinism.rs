@@ -34,7 +34,7 @@ fn sim() -> Simulator<TubeNetwork> {
 
 /// Golden value of `SimState::bit_hash` after the 500 steps below (x86_64, Rust's std libm calls).
 /// Changing the physics changes it on purpose: update it in the same commit, saying why.
-const GOLDEN: u64 = 0x474a_9761_8f99_50d2;
+const GOLDEN: u64 = 0x505b_c47f_375c_9f39;
 
 #[test]
 fn golden_hash_after_500_steps() {
