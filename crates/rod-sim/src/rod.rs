@@ -193,9 +193,9 @@ pub struct RodSolver {
     tangents: Vec<V3>,
     /// Where each node's wall cylinder was last queried (this solve).
     query_at: Vec<V3>,
-    /// Per node, the rod's normal force on its wall at the last assembly, N (see
-    /// [`RodSolver::normal_forces`]).
-    normal_force: Vec<f64>,
+    /// Per node, the force of the bending, stretch, regulariser and external terms, N (scratch
+    /// of [`RodSolver::normal_forces`]).
+    node_force: Vec<V3>,
     /// Per solve, fixed: bending coefficient `EI / lbar` per vertex, `1 / l` and stretch
     /// stiffness per edge (the same expressions the loops evaluated, computed once).
     bend_k: Vec<f64>,
@@ -506,9 +506,6 @@ impl RodSolver {
         }
         // Node terms.
         let eps = p.params.friction_smoothing_mm;
-        let g0 = p.params.barrier_distance_mm;
-        self.normal_force.clear();
-        self.normal_force.resize(n, 0.0);
         for i in f..n {
             let dx = x[i] - p.anchor[i];
             e += 0.5 * p.regulariser[i] * dx.norm2();
@@ -519,21 +516,6 @@ impl RodSolver {
                 let mut r = x[i] - w.center;
                 r -= w.tangent * w.tangent.dot(r);
                 let d = r.norm();
-                if w.allowed - d < g0 && d > 0.0 {
-                    // By now the gradient holds this node's bending, stretch and regulariser
-                    // parts (the edge loops ran first); with the external load, their outward
-                    // normal part is what the node presses on its wall with.
-                    let k = 3 * (i - f);
-                    let mut push =
-                        -V3::new(self.gradient[k], self.gradient[k + 1], self.gradient[k + 2]);
-                    if !p.external_force.is_empty() {
-                        push += p.external_force[i];
-                    }
-                    let nf = push.dot(r * (1.0 / d)).max(0.0);
-                    if nf.is_finite() {
-                        self.normal_force[i] = nf;
-                    }
-                }
                 let (eb, db, ddb) = barrier(p.params, w.allowed - d);
                 e += eb;
                 if db != 0.0 && d > 0.0 {
@@ -604,20 +586,63 @@ impl RodSolver {
         }
     }
 
-    /// The rod's normal force on its wall per node, N, at the start of the last Newton iteration
-    /// of [`RodSolver::solve`]: the outward normal part of the bending, stretch, regulariser and
-    /// external forces on a node within the barrier distance of its wall cylinder, 0 elsewhere
-    /// and at fixed nodes. At equilibrium it equals the barrier's pull; unlike the barrier's
-    /// derivative (`kappa g0^2 / g`, unbounded near the wall: 10-60 N at solves that stopped
-    /// early with a node micrometres from its cylinder) it is bounded by the bending and
-    /// stretch the rod carries.
-    pub fn normal_forces(&self, p: &RodProblem, x: &[V3], out: &mut [f64]) {
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = if i < p.fixed || i >= x.len() {
-                0.0
-            } else {
-                self.normal_force.get(i).copied().unwrap_or(0.0)
-            };
+    /// The rod's normal force on its wall per node, N, at `x` (the end of a
+    /// [`RodSolver::solve`], on the wall cylinders and bending targets of its last iteration):
+    /// the outward normal part of the bending, stretch, regulariser and external forces on a
+    /// node within the barrier distance of its wall cylinder, 0 elsewhere and at fixed nodes.
+    /// At equilibrium it equals the barrier's pull ([`RodSolver::wall_forces`]); unlike the
+    /// barrier's derivative (`kappa g0^2 / g`, unbounded near the wall: 10-60 N at solves that
+    /// stopped early with a node micrometres from its cylinder) it is bounded by the bending and
+    /// stretch the rod carries. One gradient evaluation, no Hessian.
+    pub fn normal_forces(&mut self, p: &RodProblem, x: &[V3], out: &mut [f64]) {
+        let n = x.len();
+        out.iter_mut().for_each(|o| *o = 0.0);
+        if n < 2 || self.walls.len() < n || self.bend_k.len() + 1 < n {
+            return;
+        }
+        let f = &mut self.node_force;
+        f.clear();
+        f.resize(n, V3::ZERO);
+        for j in 1..n - 1 {
+            let k = self.bend_k[j];
+            if k == 0.0 {
+                continue;
+            }
+            let (il0, il1) = (self.inv_len[j - 1], self.inv_len[j]);
+            let d = (x[j + 1] - x[j]) * il1 - (x[j] - x[j - 1]) * il0 - self.targets[j];
+            f[j - 1] -= d * (k * il0);
+            f[j] += d * (k * (il0 + il1));
+            f[j + 1] -= d * (k * il1);
+        }
+        for ed in p.fixed.saturating_sub(1)..n - 1 {
+            let v = x[ed + 1] - x[ed];
+            let len = v.norm();
+            if len > 1e-300 && len.is_finite() {
+                let t = v * (self.edge_k[ed] * (len - p.rest_length[ed]) / len);
+                f[ed] += t;
+                f[ed + 1] -= t;
+            }
+        }
+        let g0 = p.params.barrier_distance_mm;
+        for (i, o) in out.iter_mut().enumerate().take(n).skip(p.fixed) {
+            let w = &self.walls[i];
+            if !w.finite {
+                continue;
+            }
+            let mut r = x[i] - w.center;
+            r -= w.tangent * w.tangent.dot(r);
+            let d = r.norm();
+            if w.allowed - d >= g0 || d <= 0.0 {
+                continue;
+            }
+            let mut push = f[i] - (x[i] - p.anchor[i]) * p.regulariser[i];
+            if !p.external_force.is_empty() {
+                push += p.external_force[i];
+            }
+            let nf = push.dot(r * (1.0 / d));
+            if nf.is_finite() && nf > 0.0 {
+                *o = nf;
+            }
         }
     }
 

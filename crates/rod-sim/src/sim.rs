@@ -100,15 +100,10 @@ pub struct SimState {
     pub nodes: Vec<V3>,
     /// Lumen hint per node.
     pub hints: Vec<LumenHint>,
-    /// Wall contact (normal) force per node at the end of the last substep, N: the rod's side of
-    /// the contact (bounded by its statics; see `RodSolver::normal_forces`).
+    /// Wall contact (normal) force per node at the end of the last substep, N (bounded by the
+    /// rod's statics; see the crate README), and the normal force the next substep's friction is
+    /// lagged from.
     pub contact_force_n: Vec<f64>,
-    /// The barrier's pull per node at the end of the last substep, N: the normal force the next
-    /// substep's friction is lagged from. Equal to `contact_force_n` at equilibrium; at a solve
-    /// that stopped early it can be far larger (the barrier's derivative is unbounded near the
-    /// wall), which is also what lets friction lock a pushed wire at a bend (crate README).
-    #[serde(default)]
-    pub friction_normal_n: Vec<f64>,
     /// Control steps taken.
     pub steps: u64,
 }
@@ -134,7 +129,6 @@ impl SimState {
             eat(p.z.to_bits());
             eat(((self.hints[i].branch as u64) << 32) | self.hints[i].segment as u64);
             eat(self.contact_force_n[i].to_bits());
-            eat(self.friction_normal_n.get(i).map_or(0, |f| f.to_bits()));
         }
         eat(self.steps);
         h
@@ -212,7 +206,6 @@ impl<L: Lumen> Simulator<L> {
             nodes: vec![entry.point],
             hints: vec![entry.hint],
             contact_force_n: vec![0.0],
-            friction_normal_n: vec![0.0],
             steps: 0,
         };
         Simulator {
@@ -276,7 +269,6 @@ impl<L: Lumen> Simulator<L> {
             || state.arclength_mm.len() != n
             || state.hints.len() != n
             || state.contact_force_n.len() != n
-            || !(state.friction_normal_n.is_empty() || state.friction_normal_n.len() == n)
         {
             return Err(RestoreError::Inconsistent(
                 "per-node arrays must be non-empty and of equal length",
@@ -288,18 +280,12 @@ impl<L: Lumen> Simulator<L> {
             .chain(&state.rotation_rad)
             .chain(&state.arclength_mm)
             .chain(&state.contact_force_n)
-            .chain(&state.friction_normal_n)
             .all(|v| v.is_finite())
             && state.nodes.iter().all(|p| p.is_finite());
         if !finite {
             return Err(RestoreError::NonFinite);
         }
         self.state = state.clone();
-        if self.state.friction_normal_n.is_empty() {
-            // A snapshot written before the field existed: no lagged friction on the first
-            // substep (the placement solves start that way too).
-            self.state.friction_normal_n = vec![0.0; n];
-        }
         Ok(())
     }
 
@@ -464,7 +450,6 @@ impl<L: Lumen> Simulator<L> {
         self.state.insertion_mm = ins;
         self.state.rotation_rad = rot;
         self.state.contact_force_n = vec![0.0; grid.len()];
-        self.state.friction_normal_n = vec![0.0; grid.len()];
         self.state.arclength_mm = grid;
         self.state.nodes = nodes;
         self.state.hints = hints;
@@ -487,7 +472,7 @@ impl<L: Lumen> Simulator<L> {
             &self.state.arclength_mm,
             &self.state.nodes,
             &self.state.hints,
-            &self.state.friction_normal_n,
+            &self.state.contact_force_n,
         );
         w.x.clear();
         w.anchor.clear();
@@ -624,15 +609,14 @@ impl<L: Lumen> Simulator<L> {
             w.x.copy_from_slice(&guess_backup);
             info.status = SolveStatus::Recovered;
         }
-        // Per node: the barrier's pull on the cylinders the solver balanced it on (what the next
-        // substep's friction is lagged from) and the rod's bounded normal force.
+        // Per node: the barrier's pull on the cylinders the solver balanced it on and the rod's
+        // normal force on them (see below).
         let mut wall = vec![0.0; n];
         w.solver.wall_forces(&problem, &w.x, &mut wall);
         let mut normal = vec![0.0; n];
         w.solver.normal_forces(&problem, &w.x, &mut normal);
         // Final contact evaluation and containment guarantee.
         let mut forces = vec![0.0; m];
-        let mut pulls = vec![0.0; m];
         let mut max_force = 0.0f64;
         let mut max_pen = 0.0f64;
         for i in 2..n {
@@ -653,10 +637,12 @@ impl<L: Lumen> Simulator<L> {
             }
             // Of the two views of one reaction, the smaller: the rod's side is bounded by its
             // statics but carries the last iteration's imbalance; the barrier's is exact at its
-            // gap but unbounded as the gap vanishes. They agree at equilibrium.
+            // gap but unbounded as the gap vanishes. They agree at equilibrium. It is also the
+            // next substep's friction normal force: with the barrier's pull there, friction
+            // locked the wire wherever a solve stopped early near a wall (crate README).
             let f = normal[i].min(wall[i]);
             forces[i - 1] = f;
-            pulls[i - 1] = wall[i];
+
             max_force = max_force.max(f);
             max_pen = max_pen.max(pen.max(0.0));
         }
@@ -676,7 +662,6 @@ impl<L: Lumen> Simulator<L> {
         self.state.hints.clear();
         self.state.hints.extend_from_slice(&w.hints[1..]);
         self.state.contact_force_n = forces;
-        self.state.friction_normal_n = pulls;
         StepReport {
             status: info.status,
             iterations: info.iterations,

@@ -4,7 +4,7 @@ mod common;
 
 use rod_sim::{
     Action, CArm, CurvedTube, DeviceAction, DeviceId, DeviceSet, Lumen, SimParams, Simulator,
-    TubeNetwork, V3,
+    SolveStatus, TubeNetwork, V3,
 };
 
 fn push(v: f64, w: f64, cath_v: f64) -> Action {
@@ -101,15 +101,29 @@ fn rotating_the_wire_180_degrees_flips_the_projected_tip_direction() {
     );
 }
 
-fn mean_push_force(mu: f64) -> f64 {
-    let net = common::synthetic_arch();
-    let route = net.route_to("ascending").unwrap();
-    let params = SimParams {
+/// Both realistic devices placed along patient-01's route to the ascending aorta (wire 500 mm,
+/// catheter 20 mm behind: both tips in the descending part of the arch), then pushed together at
+/// 20 mm/s for 12 steps (32 mm, the tips stay in the arch); the mean proximal force of the last
+/// 8 steps.
+fn mean_push_force_through_the_arch(mu: f64, tight: bool) -> f64 {
+    let tree = vessel_tree::VesselTree::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/vessels/patient-01.json"
+    ))
+    .unwrap();
+    let net = TubeNetwork::from_vessel_tree(&tree).unwrap();
+    let route = net.route_to("ascending_aorta").unwrap();
+    let mut params = SimParams {
         friction_coefficient: mu,
         ..SimParams::default()
     };
-    let mut sim = Simulator::new(net, DeviceSet::preset("realistic").unwrap(), params);
-    sim.place_along(&route, [330.0, 280.0], [0.0, 0.0]);
+    if tight {
+        params.solver.tolerance_mm = 1e-4;
+        params.solver.decrement_tolerance = 0.0;
+        params.solver.max_iterations = 100;
+    }
+    let mut sim = Simulator::new(net.clone(), DeviceSet::preset("realistic").unwrap(), params);
+    sim.place_along(&route, [500.0, 480.0], [0.0, 0.0]);
     let mut total = 0.0;
     for k in 0..12 {
         let r = sim.step(&push(20.0, 0.0, 20.0));
@@ -117,24 +131,32 @@ fn mean_push_force(mu: f64) -> f64 {
             total += r.proximal_force_n;
         }
     }
+    assert_eq!(branch_of_tip(&sim, &net), "aortic_arch");
     total / 8.0
 }
 
 #[test]
 fn proximal_force_grows_with_the_friction_coefficient() {
-    let f0 = mean_push_force(0.0);
-    let f1 = mean_push_force(0.1);
-    let f3 = mean_push_force(0.3);
-    eprintln!("mean proximal force: mu 0 {f0:.4} N, 0.1 {f1:.4} N, 0.3 {f3:.4} N");
-    assert!(
-        f0 < f1 && f1 < f3,
-        "push force mu=0: {f0}, 0.1: {f1}, 0.3: {f3}"
-    );
+    // Measured: 0.192, 0.220, 0.276 N at mu 0, 0.1, 0.3 with the default settings, the same to
+    // 1e-3 N with every solve converged tightly: the growth is friction, not solver lag.
+    for tight in [false, true] {
+        let f0 = mean_push_force_through_the_arch(0.0, tight);
+        let f1 = mean_push_force_through_the_arch(0.1, tight);
+        let f3 = mean_push_force_through_the_arch(0.3, tight);
+        eprintln!(
+            "tight {tight}: mean proximal force: mu 0 {f0:.4} N, 0.1 {f1:.4} N, 0.3 {f3:.4} N"
+        );
+        assert!(
+            f0 > 0.05 && f1 > 1.05 * f0 && f3 > 1.1 * f1,
+            "tight {tight}: push force mu=0: {f0}, 0.1: {f1}, 0.3: {f3}"
+        );
+    }
 }
 
-#[test]
-fn high_friction_stalls_the_tip_while_the_shaft_bows_without_teleporting() {
-    // A tight 150 deg bend in a 4 mm tube: with mu = 1.5 pushing cannot slide the wire through.
+/// Pushes the realistic wire 4 steps at 30 mm/s into a tight 150 deg bend of a 4 mm tube after a
+/// 150 mm straight lead-in; returns (tip advance, extra length stored in the lead-in, largest tip
+/// jump in one step, worst solver status).
+fn push_into_a_tight_bend(mu: f64, tight: bool) -> (f64, f64, f64, SolveStatus) {
     let tube = CurvedTube {
         lead_in_mm: 150.0,
         bend_radius_mm: 15.0,
@@ -143,51 +165,80 @@ fn high_friction_stalls_the_tip_while_the_shaft_bows_without_teleporting() {
         radius_mm: 4.0,
     };
     let path: Vec<V3> = (0..=330).map(|i| tube.point_at(i as f64)).collect();
-    let run = |mu: f64| {
-        let params = SimParams {
-            friction_coefficient: mu,
-            ..SimParams::default()
-        };
-        let mut sim = Simulator::new(tube, DeviceSet::preset("paper").unwrap(), params);
-        sim.place_along(&path, [200.0, 0.0], [0.0, 0.0]);
-        let tip0 = sim.tip_position(DeviceId::Guidewire);
-        let mut prev = tip0;
-        let mut max_jump = 0.0f64;
-        for _ in 0..8 {
-            sim.step(&push(30.0, 0.0, 0.0));
-            let tip = sim.tip_position(DeviceId::Guidewire);
-            max_jump = max_jump.max((tip - prev).norm());
-            prev = tip;
-        }
-        // Bowing: extra arc length the shaft stores in the straight lead-in (length of device
-        // before it first reaches z = 140 mm, minus 140).
-        let st = sim.state();
-        let k = st.nodes.iter().position(|p| p.z >= 140.0).unwrap();
-        let bow = st.arclength_mm[k] - 140.0;
-        ((prev - tip0).norm(), bow, max_jump)
+    let mut params = SimParams {
+        friction_coefficient: mu,
+        ..SimParams::default()
     };
-    let (adv_low, bow_low, _) = run(0.0);
-    let (adv_high, bow_high, jump_high) = run(1.5);
-    let pushed = 8.0 * 30.0 / 7.5;
-    eprintln!(
-        "pushed {pushed} mm: tip advanced {adv_low:.2} (mu 0) vs {adv_high:.2} (mu 1.5); extra shaft length {bow_low:.2} vs {bow_high:.2} mm; largest tip jump {jump_high:.2} mm"
-    );
-    assert!(
-        adv_low > 0.7 * pushed,
-        "frictionless tip advanced {adv_low} of {pushed} mm"
-    );
-    assert!(
-        adv_high < 0.5 * adv_low,
-        "high friction tip advanced {adv_high} (frictionless {adv_low})"
-    );
-    assert!(
-        bow_high > bow_low + 2.0,
-        "extra shaft length in the lead-in: high friction {bow_high} mm vs frictionless {bow_low} mm"
-    );
-    assert!(
-        jump_high <= pushed / 8.0 + 0.5,
-        "tip jumped {jump_high} mm in one step"
-    );
+    if tight {
+        params.solver.tolerance_mm = 1e-4;
+        params.solver.decrement_tolerance = 0.0;
+        params.solver.max_iterations = 100;
+    }
+    let mut sim = Simulator::new(tube, DeviceSet::preset("realistic").unwrap(), params);
+    sim.place_along(&path, [200.0, 0.0], [0.0, 0.0]);
+    let tip0 = sim.tip_position(DeviceId::Guidewire);
+    let mut prev = tip0;
+    let mut max_jump = 0.0f64;
+    let mut worst = SolveStatus::Converged;
+    for _ in 0..4 {
+        let r = sim.step(&push(30.0, 0.0, 0.0));
+        if r.status.severity() > worst.severity() {
+            worst = r.status;
+        }
+        let tip = sim.tip_position(DeviceId::Guidewire);
+        max_jump = max_jump.max((tip - prev).norm());
+        prev = tip;
+    }
+    // Bowing: device length minus axial extent up to the last node of the straight lead-in
+    // (the shaft runs along z there).
+    let st = sim.state();
+    let k = st.nodes.iter().position(|p| p.z >= 140.0).unwrap() - 1;
+    let bow = st.arclength_mm[k] - st.nodes[k].z;
+    ((prev - tip0).norm(), bow, max_jump, worst)
+}
+
+#[test]
+fn high_friction_stalls_the_tip_while_the_shaft_bows_without_teleporting() {
+    // mu = 1.5 through 150 deg: the bend's friction grows with the compression the push puts
+    // into it (capstan), and the straight lead-in buckles against its wall first, storing the
+    // pushed length. Checked with the default solver settings and with tight ones (1e-4 mm, up
+    // to 100 iterations: the tip stalls the same, 4.3 vs 5.9 mm), so the stall is not the lag of
+    // solves that stop early (it was with the paper wire: at tight settings it slid 20.5 of 32
+    // mm). Stick-slip keeps some tight solves from meeting 1e-4 mm within the 100 iterations.
+    // The realistic wire: with the 290x softer paper wire the proximal regulariser (an elastic
+    // foundation of 2e-4 N/mm per node) resists buckling up to about 2 sqrt(k EI / h) = 12 mN,
+    // which is more than that wire's bend asks for (crate README, known limits ii).
+    let pushed = 4.0 * 30.0 / 7.5;
+    for tight in [false, true] {
+        let (adv_low, bow_low, _, _) = push_into_a_tight_bend(0.0, tight);
+        let (adv_high, bow_high, jump_high, worst) = push_into_a_tight_bend(1.5, tight);
+        eprintln!(
+            "tight {tight}: pushed {pushed} mm: tip advanced {adv_low:.2} (mu 0) vs {adv_high:.2} (mu 1.5); extra shaft length in the lead-in {bow_low:.2} vs {bow_high:.2} mm; largest tip jump {jump_high:.2} mm; worst status {worst:?}"
+        );
+        assert!(
+            adv_low > 0.7 * pushed,
+            "tight {tight}: frictionless tip advanced {adv_low} of {pushed} mm"
+        );
+        assert!(
+            adv_high < 0.5 * adv_low,
+            "tight {tight}: high friction tip advanced {adv_high} (frictionless {adv_low})"
+        );
+        assert!(
+            bow_high > bow_low + 2.0,
+            "tight {tight}: extra shaft length in the lead-in: high friction {bow_high} mm vs frictionless {bow_low} mm"
+        );
+        assert!(
+            jump_high <= pushed / 4.0 + 0.5,
+            "tight {tight}: tip jumped {jump_high} mm in one step"
+        );
+        // Converged solves reach the stall without the containment projection; at the default
+        // 12-iteration cap the fourth step leaves a node beyond its wall, which the projection
+        // puts back (reported as `Recovered`; the state stays valid).
+        assert!(
+            !tight || worst != SolveStatus::Recovered,
+            "tight {tight}: a solve fell back to projection"
+        );
+    }
 }
 
 #[test]

@@ -34,7 +34,7 @@ fn sim() -> Simulator<TubeNetwork> {
 
 /// Golden value of `SimState::bit_hash` after the 500 steps below (x86_64, Rust's std libm calls).
 /// Changing the physics changes it on purpose: update it in the same commit, saying why.
-const GOLDEN: u64 = 0x505b_c47f_375c_9f39;
+const GOLDEN: u64 = 0xfca5_1fb7_a600_4db7;
 
 #[test]
 fn golden_hash_after_500_steps() {
