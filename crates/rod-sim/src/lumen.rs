@@ -410,7 +410,7 @@ impl TubeNetwork {
             branches: out,
             children,
             mouth,
-            mouth_search: false,
+            mouth_search: true,
             entry: Entry {
                 point: entry_point,
                 direction: entry_direction.normalized_or(V3::new(0.0, 0.0, 1.0)),
@@ -423,16 +423,15 @@ impl TubeNetwork {
         Ok(net)
     }
 
-    /// Switches the local lumen search to cover each side branch's whole mouth (its first
-    /// stretch, inside the parent's lumen) from the parent, and the parent from anywhere in the
-    /// mouth. Off (the default), a child is offered from the parent only over its first 4
-    /// segments and the parent from the child's first 4, while a node at the parent's wall next
-    /// to an ostium lies ~r_parent mm along the child's centerline: such a node keeps the
-    /// parent's wall cylinder and slides across the ostium (a wire tip enters a side branch only
-    /// when one increment puts it 2 mm outside the parent's wall, so entry depends on the load
+    /// Whether the local lumen search covers each side branch's whole mouth (its first stretch,
+    /// inside the parent's lumen) from the parent, and the parent from anywhere in the mouth:
+    /// on by default. Off, a child is offered from the parent only over its first 4 segments
+    /// and the parent from the child's first 4, while a node at the parent's wall next to an
+    /// ostium lies ~r_parent mm along the child's centerline: such a node keeps the parent's
+    /// wall cylinder and slides across the ostium (a wire tip enters a side branch only when one
+    /// increment puts it 2 mm outside the parent's wall, so entry depends on the load
     /// increment; README, known limits (iv)). On, entry follows the tip's rotation at any
-    /// increment and the wall-force artefacts at ostia go; off stays the default until nav-env's
-    /// expert and the TSM are re-tuned on it (the README gives the table measured with it on).
+    /// increment. Off is kept for reproducing results made before it was the default.
     pub fn with_mouth_search(mut self, on: bool) -> TubeNetwork {
         self.mouth_search = on;
         self

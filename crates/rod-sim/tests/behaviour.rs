@@ -385,8 +385,9 @@ fn slow_push_at_the_bct(mouth_search: bool, rotation_deg: f64, substeps: u32) ->
 #[test]
 fn with_the_mouth_wide_search_slow_pushes_steer_into_the_bct_at_any_load_increment() {
     // Increments of 1.6 mm (one substep) and 0.4 mm (four): towards the trunk the tip enters
-    // it, away it passes along the arch. The default search offers the trunk's tube only over
-    // its first 4 segments, and these pushes never enter (rod-sim README, known limits (iv)).
+    // it, away it passes along the arch. The old local search (`with_mouth_search(false)`)
+    // offers the trunk's tube only over its first 4 segments, and these pushes never enter
+    // (rod-sim README, known limits (iv)).
     // From 19 mm before, four substeps take the tip past the trunk into the left common carotid
     // instead (`bct_probe`): which branch a tip pointed upwards catches still depends on the
     // start and the increment, not whether it catches one.
