@@ -23,8 +23,9 @@
 //!   internal and external carotids) is a vessel of its own. The margin keeps 0.5 mm of
 //!   tracking noise at a lumen's edge from flipping the vessel. Among narrow vessels (radius
 //!   at most `shape_max_radius_mm`) the vessel is not kept merely for having been first,
-//!   though: while another narrow vessel in reach holds the tip too and fits clearly better
-//!   (by `switch_margin`, with the two terms below), it takes over;
+//!   though: while another narrow vessel within `search_radius_mm` along the tree holds the
+//!   tip too and fits clearly better (by `switch_margin`, with the two terms below), it takes
+//!   over;
 //! * **the wire's shape** in narrow vessels: where the lumen is not much wider than the wire's
 //!   bent tip, the wire's last 4 mm lie along the vessel, so their image must match the image
 //!   of the vessel's last 4 mm before the node. Just past the carotid bifurcation the internal
@@ -437,11 +438,14 @@ impl Localiser {
             // vessel is wide: a tip at the arch wall fits the image of a side branch's mouth
             // better than the arch's while in the arch, which is what staying is for.
             if self.narrow(held.0) {
+                // Only within the step's reach along the tree: while the tip is still inside
+                // the held vessel's image it has not left it, so a vessel it could only be in
+                // after a jump of tens of millimetres (patient-09's internal carotid crossing
+                // the external's image 40 mm on along the tree) is an image overlap, not a move.
                 let other = self.best_of(
-                    candidates
-                        .iter()
-                        .copied()
-                        .filter(|&(n, _)| self.vessel[n] != vessel && self.narrow(n) && holds(n)),
+                    candidates.iter().copied().filter(|&(n, d)| {
+                        d <= near && self.vessel[n] != vessel && self.narrow(n) && holds(n)
+                    }),
                     tracked,
                 );
                 if other.1 + self.config.switch_margin < held.1 {

@@ -414,3 +414,73 @@ fn the_planned_route_decides_where_the_image_cannot() {
     assert!(loc.set_route(Some(g.len())).is_err());
     loc.set_route(None).unwrap();
 }
+
+#[test]
+fn a_branch_whose_image_crosses_the_tips_far_along_the_tree_does_not_take_it_over() {
+    // The rica runs 8 mm up and to the left of the fork, then up and to the right, crossing
+    // the reca's image (straight up from the fork) 16 mm along the rica and 11.3 mm along the
+    // reca: 27 mm apart along the tree. At the crossing a wire whose last 4 mm happen to look
+    // vertical fits the reca better (by its shape, and the plan's route leads there), but the
+    // tip, followed along the rica 2 mm a step, cannot have got 27 mm into the reca in a step.
+    let mut parts = test_parts();
+    let s = std::f64::consts::FRAC_1_SQRT_2;
+    let bend = [20.0 - 8.0 * s, 0.0, 402.0 + 8.0 * s];
+    let points: Vec<Point3<f64>> = (0..=8)
+        .map(|i| {
+            let t = f64::from(i) / 8.0;
+            Point3::new(
+                20.0 + (bend[0] - 20.0) * t,
+                0.0,
+                402.0 + (bend[2] - 402.0) * t,
+            )
+        })
+        .chain((1..=40).map(|i| {
+            let d = f64::from(i);
+            Point3::new(bend[0] + d * s, 0.0, bend[2] + d * s)
+        }))
+        .collect();
+    let n = points.len();
+    parts.branches[3].points_mm = points;
+    parts.branches[3].radii_mm = vec![2.5; n];
+    parts.branches[4] = common::line(
+        "reca",
+        Some("rcca"),
+        98.0,
+        [20.0, 0.0, 402.0],
+        [20.0, 0.0, 470.0],
+        69,
+        2.5,
+    );
+    let g = Arc::new(TreeGraph::new(&parts.build().unwrap(), 1.0).unwrap());
+    let crossing = g.node_at("rica", 16.0).unwrap();
+    let across = g.node_at("reca", 11.3).unwrap();
+    assert!(g.distance_mm(crossing, across) > 25.0);
+    let run = |config: LocaliserConfig| {
+        let mut loc = Localiser::new(g.clone(), &frontal, config).unwrap();
+        loc.set_route(Some(g.node_at("reca", 40.0).unwrap()))
+            .unwrap();
+        loc.reset(Some(g.insertion())).unwrap();
+        for &n in route(&g, crossing).iter().step_by(2) {
+            if n != crossing {
+                loc.update(&tracked(&g, n, [0.0, 0.0]));
+            }
+        }
+        assert_eq!(
+            g.branch_name(g.node(loc.current().unwrap()).branch),
+            "rica",
+            "followed along the rica up to the crossing"
+        );
+        // The tip at the crossing, the trailing points straight below it (the reca's image).
+        let tip = frontal(&g.node(crossing).point_mm);
+        let wire = [tip, [tip[0], tip[1] - 2.0], [tip[0], tip[1] - 4.0]];
+        let l = loc.update(&wire);
+        g.branch_name(g.node(l.node).branch).to_owned()
+    };
+    assert_eq!(run(LocaliserConfig::default()), "rica");
+    // Within the wider reach of a tip that has left its vessel's image, the reca would win.
+    let wide = LocaliserConfig {
+        search_radius_mm: 50.0,
+        ..LocaliserConfig::default()
+    };
+    assert_eq!(run(wide), "reca");
+}
