@@ -41,14 +41,14 @@ def main():
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/expert"))
     ap.add_argument("--anatomy", action="append", help="subset of anatomies (repeatable)")
-    ap.add_argument("--mouth-search", action="store_true",
-                    help="rod-sim's mouth-wide lumen search (hmmarl eval --mouth-search)")
+    ap.add_argument("--no-mouth-search", action="store_true",
+                    help="turn off rod-sim's mouth-wide lumen search (hmmarl eval --no-mouth-search)")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     anatomies = args.anatomy or ANATOMIES
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         reports = dict(pool.map(lambda a: run(args.binary, a, args.episodes, args.seed, args.out,
-                                    ["--mouth-search"] if args.mouth_search else []), anatomies))
+                                    ["--no-mouth-search"] if args.no_mouth_search else []), anatomies))
     short = [a.replace("patient-", "p") for a in anatomies]
     print("| Task | " + " | ".join(short) + " | all |")
     print("|---|" + "---|" * (len(anatomies) + 1))

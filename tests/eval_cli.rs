@@ -67,19 +67,19 @@ fn the_mouth_wide_lumen_search_is_a_recorded_physics_switch() {
         "300",
         "--json",
     ];
-    let off = hmmarl(&args);
-    assert!(
-        off.status.success(),
-        "{}",
-        String::from_utf8_lossy(&off.stderr)
-    );
-    let mut with = args.to_vec();
-    with.push("--mouth-search");
-    let on = hmmarl(&with);
+    let on = hmmarl(&args);
     assert!(
         on.status.success(),
         "{}",
         String::from_utf8_lossy(&on.stderr)
+    );
+    let mut without = args.to_vec();
+    without.push("--no-mouth-search");
+    let off = hmmarl(&without);
+    assert!(
+        off.status.success(),
+        "{}",
+        String::from_utf8_lossy(&off.stderr)
     );
     let (off, on): (serde_json::Value, serde_json::Value) = (
         serde_json::from_slice(&off.stdout).unwrap(),

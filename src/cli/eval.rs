@@ -95,10 +95,10 @@ struct RunArgs {
     /// Device preset name (realistic, paper) or a device TOML file.
     #[arg(long, default_value = "realistic")]
     devices: String,
-    /// rod-sim's mouth-wide lumen search (slow pushes can enter side branches; the expert and
-    /// the localiser are tuned without it: rod-sim README, known limits iv).
+    /// Turn off rod-sim's mouth-wide lumen search (on by default; off, slow pushes do not enter
+    /// side branches: rod-sim README, known limits iv). For reproducing older results.
     #[arg(long)]
-    mouth_search: bool,
+    no_mouth_search: bool,
     /// Print the JSON report instead of the Markdown table.
     #[arg(long)]
     json: bool,
@@ -167,7 +167,7 @@ fn evaluate(args: RunArgs) -> anyhow::Result<()> {
     }
     let mut options = EnvOptions::evaluation();
     options.devices = super::sim::load_devices(&args.devices)?;
-    options.mouth_search = args.mouth_search;
+    options.mouth_search = !args.no_mouth_search;
     options.mode = match args.mode {
         ModeArg::Hm => Mode::Hm,
         ModeArg::Sa => Mode::Sa,
@@ -200,7 +200,7 @@ fn evaluate(args: RunArgs) -> anyhow::Result<()> {
         agents: args.agents.clone(),
         mode: args.mode,
         devices: args.devices.clone(),
-        mouth_search: args.mouth_search,
+        mouth_search: !args.no_mouth_search,
         seed: args.seed,
         episodes_per_task: args.episodes,
         max_steps: options.limits.max_steps,

@@ -10,7 +10,7 @@
 //! `cargo run --release -p nav-env --example bct_probe -- assets/vessels/patient-01.json`
 //! (`SUB=4` in the environment: four physics substeps per control step instead of one; `MU=0`:
 //! frictionless; `REG=`, `ITER=`, `REQ=`: the regulariser (N/mm), the Newton iteration cap and
-//! the lumen re-query distance (mm); `MOUTH=1`: the lumen's mouth-wide search; `TRACE=BEFORE,SPEED,ROT`: one line a control step for that
+//! the lumen re-query distance (mm); `MOUTH=0`: without the lumen's mouth-wide search (on by default); `TRACE=BEFORE,SPEED,ROT`: one line a control step for that
 //! case instead, with the tip's distance from the BCT's and the arch's centerlines relative to
 //! their radii and the solver's status).
 
@@ -30,7 +30,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let tree = vessel_tree::VesselTree::load(&path)?;
     let net = TubeNetwork::from_vessel_tree(&tree)?
-        .with_mouth_search(std::env::var("MOUTH").is_ok_and(|v| v == "1"));
+        .with_mouth_search(std::env::var("MOUTH").map_or(true, |v| v != "0"));
     let route = net.route_to("rcca").ok_or("no route to rcca")?;
     let bct = net.branch_index("bct").ok_or("no branch called bct")?;
     let takeoff = net.branches()[bct].points[0];

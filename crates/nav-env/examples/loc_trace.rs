@@ -4,14 +4,15 @@
 //! ```sh
 //! cargo run --release -p nav-env --example loc_trace -- \
 //!     [--task A2L]... [--anatomy patient-01]... [--episodes 5] [--seed 0] [--noise 0.5] \
-//!     [--steps] [--dump FILE] [--localiser FIELD=VALUE]... [--mouth-search]
+//!     [--steps] [--dump FILE] [--localiser FIELD=VALUE]... [--no-mouth-search]
 //! ```
 //!
 //! Per task it prints the agreement pooled over steps (as `hmmarl eval` does), how many of the
 //! disagreeing steps had the 3-D tip inside the localised node's lumen anyway, the agreement
-//! under a wider criterion ("holds": agreement, or the 3-D tip inside the lumen, radius + 0.5 mm,
-//! of a node within max(5 mm, radius) along the tree of the localised node: the vessel named
-//! holds the tip there, as both the arch and a branch do in the branch's mouth), and the most
+//! under the strict criterion (the environment's with 0.5 mm instead of 2 mm: the localised
+//! node within max(5 mm, radius) along the tree of the truth, or the 3-D tip inside the lumen,
+//! radius + 0.5 mm, of a node within max(5 mm, radius) along the tree of the localised node),
+//! and the most
 //! frequent (truth branch -> localised branch) confusions, and the agreement on the steps whose
 //! 3-D tip is in a vessel off the planned route (where the route prior works against it).
 //! `--steps` adds one line per step: truth node, localised node, the 3-D tip's distance to each
@@ -52,7 +53,7 @@ fn parse() -> Result<Args, Box<dyn std::error::Error>> {
         steps: false,
         dump: None,
         localiser: Vec::new(),
-        mouth_search: false,
+        mouth_search: true,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -72,7 +73,7 @@ fn parse() -> Result<Args, Box<dyn std::error::Error>> {
             "--noise" => a.noise_mm = value()?.parse()?,
             "--steps" => a.steps = true,
             "--dump" => a.dump = Some(value()?),
-            "--mouth-search" => a.mouth_search = true,
+            "--no-mouth-search" => a.mouth_search = false,
             "--localiser" => {
                 let v = value()?;
                 let (field, x) = v
@@ -107,9 +108,8 @@ struct Tally {
     agree: u64,
     /// Disagreeing steps with the 3-D tip inside the localised node's lumen.
     inside_loc: u64,
-    /// Steps that agree, or whose 3-D tip lies inside the lumen (radius + 0.5 mm) of a node
-    /// within max(5 mm, radius) along the tree of the localised node: the vessel named holds
-    /// the tip there (the criterion proposed for the environment).
+    /// Steps that agree under the strict criterion (the vessel named holds the 3-D tip to
+    /// 0.5 mm instead of the environment's 2 mm).
     holds: u64,
     confusions: BTreeMap<(String, String), u64>,
     /// Steps with the 3-D truth in a vessel off the planned route, and how many of them agree.
@@ -204,7 +204,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     let held = near.iter().any(|&(n, _)| {
                         (g.node(n).point_mm - tip).norm() <= g.node(n).radius_mm + 0.5
                     });
-                    if out.info.localisation_agrees || held {
+                    if g.distance_mm(t, l) <= g.node(t).radius_mm.max(5.0) || held {
                         tally.holds += 1;
                     }
                     if !route[vessels[t]] {
@@ -245,7 +245,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         let miss = tally.steps - tally.agree;
         println!(
-            "{} noise {} mm: agreement {:.4} ({} of {} steps); {} misses, {} of them with the tip inside the localised node's lumen; agreement or the localised place holds the tip: {:.4}",
+            "{} noise {} mm: agreement {:.4} ({} of {} steps); {} misses, {} of them with the tip inside the localised node's lumen; strict agreement (the named vessel holds the tip to 0.5 mm): {:.4}",
             task.name(),
             args.noise_mm,
             tally.agree as f64 / tally.steps.max(1) as f64,

@@ -109,8 +109,9 @@ pub struct EnvOptions {
     pub max_penetration_mm: f64,
     /// Steps the expert may take to produce a start state.
     pub start_state_steps: u32,
-    /// rod-sim's mouth-wide lumen search (`TubeNetwork::with_mouth_search`): slow pushes can
-    /// enter side branches. Off by default: the expert and the localiser are tuned without it.
+    /// rod-sim's mouth-wide lumen search (`TubeNetwork::with_mouth_search`, on by default):
+    /// slow pushes can enter side branches. Off reproduces results made before it was the
+    /// default.
     pub mouth_search: bool,
 }
 
@@ -133,7 +134,7 @@ impl EnvOptions {
             expert: ExpertConfig::default(),
             max_penetration_mm: 3.0,
             start_state_steps: 1500,
-            mouth_search: false,
+            mouth_search: true,
         }
     }
 
@@ -221,11 +222,16 @@ pub struct StepInfo {
     pub failure: Option<Failure>,
     /// Whether the 2-D localisation agreed with the 3-D truth this step: the localised node
     /// (`decision.tip_node`) is within max(5 mm, lumen radius) along the tree of `truth_node`,
-    /// or the vessel it names holds the 3-D tip there (the tip lies inside the lumen, radius +
-    /// 0.5 mm, of a node within max(5 mm, lumen radius) along the tree of the localised node).
-    /// The second clause is for a branch's mouth: its first 10-20 mm lie inside the parent's
-    /// lumen, so a tip there is in both vessels, and which centerline it is relatively nearer
-    /// (the truth's rule) turns on millimetres of depth that the image does not show.
+    /// or the vessel it names holds the 3-D tip there to within 2 mm (the tip lies inside the
+    /// lumen, radius + `AGREEMENT_TOLERANCE_MM`, of a node within max(5 mm, lumen radius) along
+    /// the tree of the localised node). The second clause is for a branch's mouth: its first
+    /// 10-20 mm lie inside the parent's lumen, so a tip there is in both vessels, and a tip
+    /// pushed into the mouth sits up to 2 mm past the parent's wall while its image is still
+    /// inside the parent's (the branch leaves the parent partly along the viewing axis): which
+    /// of the two it is in turns on millimetres of depth that the image does not show. With
+    /// 0.5 mm instead (the criterion before rod-sim's mouth-wide search became the default, when
+    /// tips slid along the parent's wall across the mouths) the arch tasks agree 91-97 %
+    /// (nav-env README, "Localisation").
     pub localisation_agrees: bool,
     /// Graph node nearest the simulator's 3-D tip (the truth localisation is scored against).
     pub truth_node: NodeId,
@@ -809,6 +815,10 @@ fn most_central(
 /// graph's 1 mm resampling and the tapering between its nodes), mm.
 const ROUTE_TOLERANCE_MM: f64 = 0.5;
 
+/// How far outside the lumen of the vessel the localisation names the 3-D tip may be for the
+/// localisation to count as right, mm (see [`StepInfo::localisation_agrees`]).
+const AGREEMENT_TOLERANCE_MM: f64 = 2.0;
+
 /// Drives the expert from the insertion to `node` and returns the snapshot once the wire tip is
 /// inside the node's sphere; if the expert cannot get there within the step budget, places the
 /// devices along the centerline route instead (`Simulator::place_along`).
@@ -866,18 +876,30 @@ fn make_start_state(
 type Scratch = (Vec<(NodeId, f64)>, Vec<(NodeId, NodeId, f64)>);
 
 /// Whether the vessel the localisation names holds the 3-D tip there: the tip lies inside the
-/// lumen (radius + `ROUTE_TOLERANCE_MM`) of a node within max(5 mm, lumen radius) along the tree
+/// lumen (radius + `AGREEMENT_TOLERANCE_MM`) of a node within max(5 mm, lumen radius) along the tree
 /// of `node` (see [`StepInfo::localisation_agrees`]).
 fn holds_tip(g: &TreeGraph, node: NodeId, tip: &Point3<f64>, scratch: &mut Scratch) -> bool {
+    holds_tip_within(g, node, tip, AGREEMENT_TOLERANCE_MM, scratch)
+}
+
+/// [`holds_tip`] with the lumen widened by `tolerance_mm` instead.
+fn holds_tip_within(
+    g: &TreeGraph,
+    node: NodeId,
+    tip: &Point3<f64>,
+    tolerance_mm: f64,
+    scratch: &mut Scratch,
+) -> bool {
     g.within(
         node,
         g.node(node).radius_mm.max(5.0),
         &mut scratch.0,
         &mut scratch.1,
     );
-    scratch.0.iter().any(|&(n, _)| {
-        (g.node(n).point_mm - tip).norm() <= g.node(n).radius_mm + ROUTE_TOLERANCE_MM
-    })
+    scratch
+        .0
+        .iter()
+        .any(|&(n, _)| (g.node(n).point_mm - tip).norm() <= g.node(n).radius_mm + tolerance_mm)
 }
 
 /// The node whose vessel holds the 3-D tip most centrally (least distance relative to the

@@ -17,9 +17,10 @@
 //!   inside the branch, past the parent's wall, wins; a probe that overshoots, goes astray or
 //!   runs out of travel is abandoned for the next angle. Trying every angle instead of aiming by
 //!   the tip direction makes the manoeuvre independent of how the tip bends against the wall.
-//!   Pushing probes, and the push on until the tip is `secure_depth_mm` in, go at full speed
-//!   (`push_probe_speed`): pushed slowly, the wire's bend at the ostium bows out into the
-//!   parent's wide lumen and drags the tip back out before it is held by the branch's wall.
+//!   Pushing probes, and the push on until the tip is `secure_depth_mm` in, go at
+//!   `push_probe_speed` (12 mm/s). They went at full speed (40 mm/s) while rod-sim's lumen
+//!   search held a slowly pushed tip on the parent's wall across an ostium; with its mouth-wide
+//!   search (the default now) a slow push enters, and the table is 100 % either way.
 //! * **Retract and re-rotate when stuck, buckling or lost.** If the tip has not progressed along
 //!   the route for `stuck_steps` steps, if the wire pushed in more than `slack_limit_mm` beyond
 //!   what the tip gained (the shaft is bowing or looping), or if the tip has left the route's
@@ -66,8 +67,8 @@ pub struct ExpertConfig {
     /// Wire travel of one probe, mm.
     pub probe_travel_mm: f64,
     /// Wire speed of a pushing probe and of the creep just past an engaged entry (pulls probe
-    /// at `probe_speed`). Full speed: a slow push at an ostium bows the wire's bend out into
-    /// the parent and drags the tip back out (see the README, "Expert").
+    /// at `probe_speed`), fraction. 0.3 (12 mm/s); 1.0 was needed while rod-sim's old lumen
+    /// search kept a slowly pushed tip out of side branches (see the README, "Expert").
     pub push_probe_speed: f32,
     /// A pushing probe starts this far before the ostium, mm.
     pub push_start_mm: f64,
@@ -97,7 +98,7 @@ impl Default for ExpertConfig {
             engage_zone_mm: 8.0,
             engage_angles: 8,
             probe_travel_mm: 30.0,
-            push_probe_speed: 1.0,
+            push_probe_speed: 0.3,
             push_start_mm: 12.0,
             secure_lag_mm: 8.0,
             secure_depth_mm: 20.0,
@@ -318,9 +319,11 @@ impl Expert {
                 } else {
                     let avoid =
                         side_branch_ahead(g, view.target, view.wire_node, c.junction_zone_mm);
-                    let turned_away = avoid.is_none_or(|side| {
-                        view.wire_direction.dot(&side) <= -(10f64.to_radians().sin())
-                    });
+                    // Not pointing towards it. Asking for 10 deg away from it instead, the
+                    // phantom's arch roof, which keeps the spinning tip pointing upwards, held
+                    // the wire before the LCCA for ever.
+                    let turned_away =
+                        avoid.is_none_or(|side| view.wire_direction.dot(&side) <= 0.0);
                     self.history.push(progress);
                     if self.history.len() > 4 * window {
                         self.history.remove(0);
@@ -446,9 +449,9 @@ impl Expert {
                     (0.0, 0.0)
                 } else {
                     set(&mut self.phase, Probe::Position { steps: steps + 1 });
-                    // After `POSITION_FAST_STEPS` the tip is overshooting the 2 mm window back
-                    // and forth at full speed (5.3 mm a step), swinging it into whatever mouth
-                    // lies there: finish at probe speed.
+                    // With a fast `push_probe_speed` (full speed: 5.3 mm a step) the tip
+                    // overshot the 2 mm window back and forth, swinging it into whatever mouth
+                    // lay there: after `POSITION_FAST_STEPS` finish at probe speed.
                     let v = if steps >= POSITION_FAST_STEPS {
                         c.probe_speed
                     } else {

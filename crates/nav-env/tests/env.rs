@@ -268,8 +268,8 @@ fn expert_reaches_the_left_common_carotid_round_the_arch() {
 #[test]
 fn expert_reaches_the_right_common_carotid_through_the_bct() {
     // A2R: the brachiocephalic trunk leaves the top of the arch; its mouth is engaged by the
-    // scan's full-speed pushing probes (a slow push lets the wire's bend bow out into the arch
-    // and drag the tip back out, see the README).
+    // scan's 12 mm/s pushing probes (with rod-sim's old lumen search they had to go at full
+    // speed, see the README).
     expert_reaches(Task::Sub(SubTask::A2R), 800);
 }
 
