@@ -377,6 +377,15 @@ impl RodSolver {
         }
     }
 
+    /// The bending residual `D_j(x) - b_j` of vertex `j` (the same expression, in the same order,
+    /// wherever energy, gradient or forces need it).
+    #[inline]
+    fn bend_residual(&self, x: &[V3], j: usize) -> V3 {
+        (x[j + 1] - x[j]) * self.inv_len[j]
+            - (x[j] - x[j - 1]) * self.inv_len[j - 1]
+            - self.targets[j]
+    }
+
     /// Energy with the frozen lagged terms.
     fn energy(&self, p: &RodProblem, x: &[V3]) -> f64 {
         let n = x.len();
@@ -386,9 +395,7 @@ impl RodSolver {
             if k == 0.0 {
                 continue;
             }
-            let d = (x[j + 1] - x[j]) * self.inv_len[j]
-                - (x[j] - x[j - 1]) * self.inv_len[j - 1]
-                - self.targets[j];
+            let d = self.bend_residual(x, j);
             e += 0.5 * k * d.norm2();
         }
         let first_edge = p.fixed.saturating_sub(1);
@@ -466,7 +473,7 @@ impl RodSolver {
                 continue;
             }
             let (il0, il1) = (self.inv_len[j - 1], self.inv_len[j]);
-            let d = (x[j + 1] - x[j]) * il1 - (x[j] - x[j - 1]) * il0 - self.targets[j];
+            let d = self.bend_residual(x, j);
             e += 0.5 * k * d.norm2();
             let nodes = [j - 1, j, j + 1];
             let c = [il0, -(il0 + il1), il1];
@@ -600,7 +607,7 @@ impl RodSolver {
         if n < 2 || self.walls.len() < n || self.bend_k.len() + 1 < n {
             return;
         }
-        let f = &mut self.node_force;
+        let mut f = std::mem::take(&mut self.node_force);
         f.clear();
         f.resize(n, V3::ZERO);
         for j in 1..n - 1 {
@@ -609,7 +616,7 @@ impl RodSolver {
                 continue;
             }
             let (il0, il1) = (self.inv_len[j - 1], self.inv_len[j]);
-            let d = (x[j + 1] - x[j]) * il1 - (x[j] - x[j - 1]) * il0 - self.targets[j];
+            let d = self.bend_residual(x, j);
             f[j - 1] -= d * (k * il0);
             f[j] += d * (k * (il0 + il1));
             f[j + 1] -= d * (k * il1);
@@ -644,6 +651,7 @@ impl RodSolver {
                 *o = nf;
             }
         }
+        self.node_force = f;
     }
 
     /// Wall force per node, N, at the iterate `x` on the wall cylinders the last iteration of

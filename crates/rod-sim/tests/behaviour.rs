@@ -101,6 +101,21 @@ fn rotating_the_wire_180_degrees_flips_the_projected_tip_direction() {
     );
 }
 
+/// Default settings with friction `mu`; `tight`: every solve converged to 1e-4 mm (up to 100
+/// Newton iterations, no decrement test), so a result cannot rest on solves that stop early.
+fn friction_params(mu: f64, tight: bool) -> SimParams {
+    let mut params = SimParams {
+        friction_coefficient: mu,
+        ..SimParams::default()
+    };
+    if tight {
+        params.solver.tolerance_mm = 1e-4;
+        params.solver.decrement_tolerance = 0.0;
+        params.solver.max_iterations = 100;
+    }
+    params
+}
+
 /// Both realistic devices placed along patient-01's route to the ascending aorta (wire 500 mm,
 /// catheter 20 mm behind: both tips in the descending part of the arch), then pushed together at
 /// 20 mm/s for 12 steps (32 mm, the tips stay in the arch); the mean proximal force of the last
@@ -113,15 +128,7 @@ fn mean_push_force_through_the_arch(mu: f64, tight: bool) -> f64 {
     .unwrap();
     let net = TubeNetwork::from_vessel_tree(&tree).unwrap();
     let route = net.route_to("ascending_aorta").unwrap();
-    let mut params = SimParams {
-        friction_coefficient: mu,
-        ..SimParams::default()
-    };
-    if tight {
-        params.solver.tolerance_mm = 1e-4;
-        params.solver.decrement_tolerance = 0.0;
-        params.solver.max_iterations = 100;
-    }
+    let params = friction_params(mu, tight);
     let mut sim = Simulator::new(net.clone(), DeviceSet::preset("realistic").unwrap(), params);
     sim.place_along(&route, [500.0, 480.0], [0.0, 0.0]);
     let mut total = 0.0;
@@ -165,15 +172,7 @@ fn push_into_a_tight_bend(mu: f64, tight: bool) -> (f64, f64, f64, SolveStatus) 
         radius_mm: 4.0,
     };
     let path: Vec<V3> = (0..=330).map(|i| tube.point_at(i as f64)).collect();
-    let mut params = SimParams {
-        friction_coefficient: mu,
-        ..SimParams::default()
-    };
-    if tight {
-        params.solver.tolerance_mm = 1e-4;
-        params.solver.decrement_tolerance = 0.0;
-        params.solver.max_iterations = 100;
-    }
+    let params = friction_params(mu, tight);
     let mut sim = Simulator::new(tube, DeviceSet::preset("realistic").unwrap(), params);
     sim.place_along(&path, [200.0, 0.0], [0.0, 0.0]);
     let tip0 = sim.tip_position(DeviceId::Guidewire);
