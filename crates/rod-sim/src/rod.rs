@@ -193,9 +193,11 @@ pub struct RodSolver {
     tangents: Vec<V3>,
     /// Where each node's wall cylinder was last queried (this solve).
     query_at: Vec<V3>,
-    /// Per node, the force of the bending, stretch, regulariser and external terms, N (scratch
-    /// of [`RodSolver::normal_forces`]).
+    /// Per node, the force of the bending, stretch, regulariser and external terms, N, and the
+    /// rod's normal force (scratch of [`RodSolver::normal_forces`] and
+    /// [`RodSolver::contact_forces`]).
     node_force: Vec<V3>,
+    rod_side: Vec<f64>,
     /// Per solve, fixed: bending coefficient `EI / lbar` per vertex, `1 / l` and stretch
     /// stiffness per edge (the same expressions the loops evaluated, computed once).
     bend_k: Vec<f64>,
@@ -652,6 +654,28 @@ impl RodSolver {
             }
         }
         self.node_force = f;
+    }
+
+    /// The contact force per node, N, at the end of a [`RodSolver::solve`]: of the two views of
+    /// one reaction, the smaller. The rod's side ([`RodSolver::normal_forces`]) is bounded by its
+    /// statics but carries the last iteration's imbalance; the barrier's pull
+    /// ([`RodSolver::wall_forces`]) is exact at its gap but unbounded as the gap vanishes. They
+    /// agree at equilibrium. The simulator reports it and lags friction's normal force on it:
+    /// with the barrier's pull there, friction locked the wire wherever a solve stopped early
+    /// near a wall (crate README).
+    pub fn contact_forces(&mut self, p: &RodProblem, x: &[V3], out: &mut [f64]) {
+        let mut rod = std::mem::take(&mut self.rod_side);
+        rod.clear();
+        rod.resize(out.len(), 0.0);
+        self.normal_forces(p, x, &mut rod);
+        self.wall_forces(p, x, out);
+        for (o, r) in out.iter_mut().zip(&rod) {
+            // Rod side first: `min` of +0 and -0 (the barrier's pull out of its reach is -0) may
+            // return either sign, and the state's bit hash sees it; this order is the one the
+            // golden hash was taken with.
+            *o = r.min(*o);
+        }
+        self.rod_side = rod;
     }
 
     /// Wall force per node, N, at the iterate `x` on the wall cylinders the last iteration of

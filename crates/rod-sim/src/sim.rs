@@ -175,6 +175,8 @@ struct Work {
     reg: Vec<f64>,
     radius: Vec<f64>,
     friction: Vec<f64>,
+    /// Contact force per solver node at the end of the solve (ghost first).
+    contact: Vec<f64>,
     solver: RodSolver,
 }
 
@@ -609,12 +611,11 @@ impl<L: Lumen> Simulator<L> {
             w.x.copy_from_slice(&guess_backup);
             info.status = SolveStatus::Recovered;
         }
-        // Per node: the barrier's pull on the cylinders the solver balanced it on and the rod's
-        // normal force on them (see below).
-        let mut wall = vec![0.0; n];
-        w.solver.wall_forces(&problem, &w.x, &mut wall);
-        let mut normal = vec![0.0; n];
-        w.solver.normal_forces(&problem, &w.x, &mut normal);
+        // Per node: the contact force on the cylinders the solver balanced (bounded; also the
+        // next substep's friction normal force, see `RodSolver::contact_forces`).
+        w.contact.clear();
+        w.contact.resize(n, 0.0);
+        w.solver.contact_forces(&problem, &w.x, &mut w.contact);
         // Final contact evaluation and containment guarantee.
         let mut forces = vec![0.0; m];
         let mut max_force = 0.0f64;
@@ -635,12 +636,7 @@ impl<L: Lumen> Simulator<L> {
                 info.status = SolveStatus::Recovered;
                 pen = (w.x[i] - hit.center).norm() - allowed;
             }
-            // Of the two views of one reaction, the smaller: the rod's side is bounded by its
-            // statics but carries the last iteration's imbalance; the barrier's is exact at its
-            // gap but unbounded as the gap vanishes. They agree at equilibrium. It is also the
-            // next substep's friction normal force: with the barrier's pull there, friction
-            // locked the wire wherever a solve stopped early near a wall (crate README).
-            let f = normal[i].min(wall[i]);
+            let f = w.contact[i];
             forces[i - 1] = f;
 
             max_force = max_force.max(f);
