@@ -1,15 +1,9 @@
-"""act_batch releases the GIL: another Python thread runs while it steps.
-
-With a switch interval far longer than the call, a thread that holds the GIL through the whole
-native call lets the other thread run not at all during it; released, the other thread runs.
-No wall-time assertion: the test counts the other thread's progress during the call."""
+"""act_batch releases the GIL: another Python thread runs while it steps (gil_helpers)."""
 
 from __future__ import annotations
 
-import sys
-import threading
-
 import numpy as np
+from gil_helpers import other_thread_progress
 from policy_helpers import make_actor
 
 import hmmarl
@@ -23,30 +17,5 @@ def test_act_batch_lets_other_threads_run(export):
     n = 2000
     policy.reset_batch(n)
     obs = np.random.default_rng(0).uniform(-1, 1, (n, 18)).astype(np.float32)
-    counter = [0]
-    stop = threading.Event()
-    started = threading.Event()
-
-    def spin() -> None:
-        started.set()
-        while not stop.is_set():
-            counter[0] += 1
-
-    old_interval = sys.getswitchinterval()
-    sys.setswitchinterval(1.0)
-    spinner = threading.Thread(target=spin)
-    try:
-        spinner.start()
-        started.wait()
-        progressed = 0
-        for _ in range(3):  # tolerate a scheduler that starves the spinner once
-            before = counter[0]
-            policy.act_batch(obs)
-            progressed = counter[0] - before
-            if progressed > 0:
-                break
-    finally:
-        stop.set()
-        spinner.join()
-        sys.setswitchinterval(old_interval)
+    progressed = other_thread_progress(lambda: policy.act_batch(obs), tries=3)
     assert progressed > 0, "no other Python thread ran during act_batch: the GIL was held"

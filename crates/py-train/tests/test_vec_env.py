@@ -3,12 +3,11 @@ autoreset mode, any thread count), and releases the GIL while it steps."""
 
 from __future__ import annotations
 
-import sys
-import threading
 from typing import Any
 
 import numpy as np
 import pytest
+from gil_helpers import other_thread_progress
 from gymnasium.vector import AutoresetMode
 
 import hmmarl
@@ -158,32 +157,5 @@ def test_step_releases_the_gil() -> None:
     vec = hmmarl.VecNavEnv(hmmarl.EnvConfig(task="A1", substeps=2), num_envs=32, threads=1)
     vec.reset(seed=0)
     a = np.tile(np.array([[1.0, 0.2, 0.8, 0.0]], np.float32), (32, 1))
-    counter = [0]
-    stop = threading.Event()
-    started = threading.Event()
-
-    def spin() -> None:
-        started.set()
-        while not stop.is_set():
-            counter[0] += 1
-
-    old = sys.getswitchinterval()
-    # A thread holding the GIL through the whole native call lets the spinner run not at all
-    # during it (the interval is far longer than the call); released, the spinner runs.
-    sys.setswitchinterval(1.0)
-    spinner = threading.Thread(target=spin)
-    progressed = 0
-    try:
-        spinner.start()
-        started.wait()
-        for _ in range(5):  # tolerate a scheduler that starves the spinner a few times
-            before = counter[0]
-            vec.step(a)
-            progressed = counter[0] - before
-            if progressed > 0:
-                break
-    finally:
-        stop.set()
-        spinner.join()
-        sys.setswitchinterval(old)
+    progressed = other_thread_progress(lambda: vec.step(a))
     assert progressed > 0, "no other Python thread ran during VecNavEnv.step: the GIL was held"

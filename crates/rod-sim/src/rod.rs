@@ -314,6 +314,22 @@ fn stretch_energy(k: f64, s: f64, cap: f64) -> (f64, f64, f64) {
     }
 }
 
+/// The Hessian of a function `h(d)` of a node's radial distance `d` from its wall cylinder's
+/// axis (unit radial direction `n`, axis `t`): `h'' n n^T + h' (P - n n^T) / d` with `P` the
+/// projection off the axis; `second` = h'', `first` = h'.
+#[inline]
+fn radial_hessian(n: V3, t: V3, d: f64, second: f64, first: f64) -> [[f64; 3]; 3] {
+    let mut blk = [[0.0; 3]; 3];
+    for a in 0..3 {
+        for b in 0..3 {
+            let pab = (if a == b { 1.0 } else { 0.0 }) - t.get(a) * t.get(b);
+            let nn = n.get(a) * n.get(b);
+            blk[a][b] = second * nn + first * (pab - nn) / d;
+        }
+    }
+    blk
+}
+
 /// Stretch stiffness of edge `e` (nodes e, e+1), N/mm.
 #[inline]
 fn edge_stiffness(p: &RodProblem, e: usize) -> f64 {
@@ -631,16 +647,7 @@ impl RodSolver {
                     // E = b(g), g = allowed - |r|: grad = -b' n, Hess = b'' n n^T - b' (P - n n^T) / d.
                     let nh = r * (1.0 / d);
                     self.add_grad(f, i, nh * (-db));
-                    let mut blk = [[0.0; 3]; 3];
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            let pab = (if a == b { 1.0 } else { 0.0 })
-                                - w.tangent.get(a) * w.tangent.get(b);
-                            let nn = nh.get(a) * nh.get(b);
-                            blk[a][b] = ddb * nn - db * (pab - nn) / d;
-                        }
-                    }
-                    self.add_block(f, i, i, &blk);
+                    self.add_block(f, i, i, &radial_hessian(nh, w.tangent, d, ddb, -db));
                 }
                 let (ec, dc, ddc) = w.compliant(d);
                 if dc > 0.0 {
@@ -649,16 +656,7 @@ impl RodSolver {
                     let nh = r * (1.0 / d);
                     e += ec;
                     self.add_grad(f, i, nh * dc);
-                    let mut blk = [[0.0; 3]; 3];
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            let pab = (if a == b { 1.0 } else { 0.0 })
-                                - w.tangent.get(a) * w.tangent.get(b);
-                            let nn = nh.get(a) * nh.get(b);
-                            blk[a][b] = ddc * nn + dc * (pab - nn) / d;
-                        }
-                    }
-                    self.add_block(f, i, i, &blk);
+                    self.add_block(f, i, i, &radial_hessian(nh, w.tangent, d, ddc, dc));
                 }
             }
             let mu_n = p.friction_force[i];

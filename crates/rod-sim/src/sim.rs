@@ -692,13 +692,7 @@ impl<L: Lumen> Simulator<L> {
             let hit = self.lumen.query(w.x[i], w.hints[i]);
             w.hints[i] = hit.hint;
             if hit.radius_mm.is_finite() {
-                let soft = (hit.radius_mm - w.radius[i]).max(MIN_ALLOWANCE_MM);
-                let wall = self.devices.wall.get(self.lumen.wall_class(hit.hint));
-                let allowed = if wall.is_compliant() {
-                    soft + wall.max_displacement_fraction * hit.radius_mm
-                } else {
-                    soft
-                };
+                let (_, allowed) = allowance(&self.lumen, &self.devices, &hit, w.radius[i]);
                 let r = w.x[i] - hit.center;
                 let d = r.norm();
                 let inner = (allowed - 0.5 * p.solver.barrier_distance_mm).max(0.5 * allowed);
@@ -764,15 +758,9 @@ impl<L: Lumen> Simulator<L> {
             if !hit.radius_mm.is_finite() {
                 continue;
             }
-            let soft = (hit.radius_mm - w.radius[i]).max(MIN_ALLOWANCE_MM);
             // Nodes may press a compliant wall out to its largest yield; beyond it the wall is
             // hard, as a rigid wall is at the lumen radius.
-            let wall = self.devices.wall.get(self.lumen.wall_class(hit.hint));
-            let allowed = if wall.is_compliant() {
-                soft + wall.max_displacement_fraction * hit.radius_mm
-            } else {
-                soft
-            };
+            let (soft, allowed) = allowance(&self.lumen, &self.devices, &hit, w.radius[i]);
             let r = w.x[i] - hit.center;
             let d = r.norm();
             max_yield = max_yield.max((d - soft).min(allowed - soft));
@@ -833,6 +821,25 @@ impl<L: Lumen> Simulator<L> {
             slipped: [false; 2],
         }
     }
+}
+
+/// Where a node of outer radius `device_radius` meets the wall of `hit`: the lumen radius less
+/// the device's (`soft`, where a compliant wall starts to yield) and the hard limit (`soft` plus
+/// the wall's largest yield; `soft` for a rigid wall).
+fn allowance<L: Lumen>(
+    lumen: &L,
+    devices: &DeviceSet,
+    hit: &crate::lumen::LumenHit,
+    device_radius: f64,
+) -> (f64, f64) {
+    let soft = (hit.radius_mm - device_radius).max(MIN_ALLOWANCE_MM);
+    let wall = devices.wall.get(lumen.wall_class(hit.hint));
+    let hard = if wall.is_compliant() {
+        soft + wall.max_displacement_fraction * hit.radius_mm
+    } else {
+        soft
+    };
+    (soft, hard)
 }
 
 fn clip(v: f64, limit: f64) -> f64 {
