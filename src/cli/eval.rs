@@ -12,11 +12,10 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::{Subcommand, ValueEnum};
-use nav_env::eval::{Controller, run_episode};
-use nav_env::metrics::{self, EpisodeRecord, TaskComparison, TaskSummary};
+use nav_env::eval::{Evaluation, Report};
+use nav_env::metrics::{self, TaskComparison};
 use nav_env::{EnvOptions, Expert, Mode, NavEnv, SubTask, Task};
 use serde::{Deserialize, Serialize};
-use tsm::{Agent, AgentError, Hierarchy};
 use vessel_tree::VesselTree;
 
 /// Arguments of `hmmarl eval`.
@@ -116,43 +115,6 @@ struct RunArgs {
     out: Option<PathBuf>,
 }
 
-/// The JSON report of an evaluation. Contains no timings, so it is a pure function of the
-/// arguments.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Report {
-    format: String,
-    agents: String,
-    mode: ModeArg,
-    /// The device set's name (reports before this field count as the default preset's).
-    #[serde(default = "default_devices")]
-    devices: String,
-    /// Whether rod-sim's mouth-wide lumen search was on (absent in older reports: off).
-    #[serde(default)]
-    mouth_search: bool,
-    /// `compliant` or `rigid` (absent in older reports: rigid).
-    #[serde(default = "default_walls")]
-    walls: String,
-    /// Whether the drives could slip (absent in older reports: they could not).
-    #[serde(default)]
-    drive_slip: bool,
-    seed: u64,
-    episodes_per_task: u32,
-    max_steps: u32,
-    summaries: Vec<TaskSummary>,
-    episodes: Vec<EpisodeRecord>,
-}
-
-const REPORT_FORMAT: &str = "hmmarl-eval-1";
-
-fn default_devices() -> String {
-    "realistic".to_owned()
-}
-
-fn default_walls() -> String {
-    "rigid".to_owned()
-}
-
 /// Runs `hmmarl eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
@@ -203,41 +165,21 @@ fn evaluate(args: RunArgs) -> anyhow::Result<()> {
         }
         options.limits.max_steps = m;
     }
-    let mut records = Vec::new();
-    for anatomy in &anatomies {
-        let tree = load_anatomy(anatomy)?;
-        let mut env = NavEnv::new(tree, options.clone())
-            .with_context(|| format!("setting up the environment on `{anatomy}`"))?;
-        for &task in &tasks {
-            let mut controller = ControllerBox::new(&args.agents, args.mode, task)?;
-            for i in 0..args.episodes {
-                let seed = args.seed + u64::from(i);
-                let record = controller
-                    .run(&mut env, task, seed)
-                    .with_context(|| format!("{task} on `{anatomy}`, seed {seed}"))?;
-                tracing::info!(task = task.name(), anatomy, seed, end = ?record.end, steps = record.steps, "episode");
-                records.push(record);
-            }
-        }
-    }
-    let report = Report {
-        format: REPORT_FORMAT.to_owned(),
+    let evaluation = Evaluation {
         agents: args.agents.clone(),
-        mode: args.mode,
         devices: args.devices.clone(),
-        mouth_search: !args.no_mouth_search,
-        walls: if options.devices.wall.is_compliant() {
-            "compliant".to_owned()
-        } else {
-            "rigid".to_owned()
-        },
-        drive_slip: options.sim.drive_grip_n.iter().any(|g| *g > 0.0),
+        options,
+        tasks,
+        anatomies: anatomies
+            .iter()
+            .map(|a| Ok((a.clone(), load_anatomy(a)?)))
+            .collect::<anyhow::Result<_>>()?,
+        episodes: args.episodes,
         seed: args.seed,
-        episodes_per_task: args.episodes,
-        max_steps: options.limits.max_steps,
-        summaries: metrics::summarise(&records),
-        episodes: records,
     };
+    let report = evaluation.run(|anatomy, record| {
+        tracing::info!(task = record.task.as_str(), anatomy, seed = record.seed, end = ?record.end, steps = record.steps, "episode");
+    })?;
     let json = serde_json::to_string_pretty(&report)?;
     if let Some(path) = &args.out {
         std::fs::write(path, format!("{json}\n"))
@@ -261,112 +203,10 @@ fn load_anatomy(spec: &str) -> anyhow::Result<VesselTree> {
     Ok(VesselTree::resolve(spec)?)
 }
 
-/// A policy-runtime policy as a TSM agent.
-struct PolicyAgent {
-    name: String,
-    policy: policy_runtime::Policy,
-}
-
-impl Agent for PolicyAgent {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn reset(&mut self) {
-        self.policy.reset();
-    }
-    fn act(&mut self, observation: &[f32], action: &mut [f32; 4]) -> Result<(), AgentError> {
-        self.policy
-            .act(observation, action)
-            .map_err(|e| AgentError::Other {
-                agent: self.name.clone(),
-                message: e.to_string(),
-            })
-    }
-}
-
-/// The expert, or the agents of one task loaded from a directory.
-enum ControllerBox {
-    // Boxed: the expert's scan state makes it ten times the size of the agents' variant.
-    Expert(Box<Expert>),
-    Agents(Hierarchy<Box<dyn Agent>>),
-}
-
-impl ControllerBox {
-    fn new(agents: &str, mode: ModeArg, task: Task) -> anyhow::Result<Self> {
-        if agents == "expert" {
-            return Ok(Self::Expert(Box::new(Expert::new(
-                EnvOptions::evaluation().expert,
-            ))));
-        }
-        let dir = Path::new(agents);
-        if !dir.is_dir() {
-            bail!("--agents `{agents}` is neither `expert` nor a directory");
-        }
-        let load = |name: &str| -> anyhow::Result<Box<dyn Agent>> {
-            let path = dir.join(format!("{name}.safetensors"));
-            let policy = policy_runtime::Policy::from_path(&path)
-                .with_context(|| format!("loading agent {}", path.display()))?;
-            Ok(Box::new(PolicyAgent {
-                name: name.to_owned(),
-                policy,
-            }))
-        };
-        let list: Vec<Box<dyn Agent>> = match mode {
-            // Indexed by sub-task (the plan's agent index); only the task's stages are loaded,
-            // the others are placeholders that are never asked to act.
-            ModeArg::Hm => SubTask::ALL
-                .iter()
-                .map(|s| {
-                    if task.stages().contains(s) {
-                        load(s.name())
-                    } else {
-                        Ok(Box::new(Unused(s.name())) as Box<dyn Agent>)
-                    }
-                })
-                .collect::<anyhow::Result<_>>()?,
-            ModeArg::Sa => vec![load(task.name())?],
-        };
-        Ok(Self::Agents(Hierarchy::new(list)))
-    }
-
-    fn run(&mut self, env: &mut NavEnv, task: Task, seed: u64) -> anyhow::Result<EpisodeRecord> {
-        let mut c = match self {
-            Self::Expert(e) => Controller::Expert(e.as_mut()),
-            Self::Agents(h) => Controller::Agents(h),
-        };
-        Ok(run_episode(env, task, seed, &mut c)?)
-    }
-}
-
-/// Placeholder for a sub-task agent the task does not use.
-struct Unused(&'static str);
-
-impl Agent for Unused {
-    fn name(&self) -> &str {
-        self.0
-    }
-    fn reset(&mut self) {}
-    fn act(&mut self, _: &[f32], _: &mut [f32; 4]) -> Result<(), AgentError> {
-        Err(AgentError::Other {
-            agent: self.0.to_owned(),
-            message: "this sub-task's agent was not loaded for this task".into(),
-        })
-    }
-}
-
 fn read_report(path: &Path) -> anyhow::Result<Report> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let report: Report = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not an `hmmarl eval --json` report", path.display()))?;
-    if report.format != REPORT_FORMAT {
-        bail!(
-            "{}: report format `{}`, expected `{REPORT_FORMAT}`",
-            path.display(),
-            report.format
-        );
-    }
-    Ok(report)
+    Ok(Report::from_json(&text, &path.display().to_string())?)
 }
 
 fn compare(a: &Path, b: &Path, json: bool) -> anyhow::Result<()> {

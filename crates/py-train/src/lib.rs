@@ -11,6 +11,7 @@
 
 mod convert;
 mod env;
+mod eval;
 mod policy;
 mod sim;
 
@@ -108,6 +109,13 @@ create_exception!(
     "The simulator cannot do what was asked (e.g. restore a snapshot of another simulator)."
 );
 
+create_exception!(
+    hmmarl,
+    EvaluationError,
+    EnvError,
+    "An evaluation episode could not be run (not an agent's failure: that ends the episode)."
+);
+
 /// The native module; `hmmarl/__init__.py` re-exports its contents.
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -118,6 +126,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sim::Simulator>()?;
     m.add_class::<sim::SimSnapshot>()?;
     m.add_function(wrap_pyfunction!(env::default_options, m)?)?;
+    m.add_function(wrap_pyfunction!(eval::evaluate, m)?)?;
     m.add_class::<env::RustEnvBench>()?;
     m.add_function(wrap_pyfunction!(sim::snapshot_from_bytes, m)?)?;
     m.add_function(wrap_pyfunction!(convert::write_png, m)?)?;
@@ -142,6 +151,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
         ("ActionError", py.get_type::<ActionError>()),
         ("EpisodeError", py.get_type::<EpisodeError>()),
         ("SimulatorError", py.get_type::<SimulatorError>()),
+        ("EvaluationError", py.get_type::<EvaluationError>()),
     ] {
         m.add(name, ty)?;
     }

@@ -7,6 +7,10 @@ Environments (Gymnasium 1.x; ``import hmmarl`` registers ``hmmarl/Nav-v0``):
   threads; ``hmmarl.EnvConfig``: their options, picklable (``config.make()``).
 - ``hmmarl.Simulator``: the bare rod simulator (physics only), with ``SimSnapshot``.
 
+Evaluation: ``hmmarl.evaluate`` runs the Rust evaluator (the report of ``hmmarl eval --json``).
+
+Training: ``python -m hmmarl.train CONFIG --out runs/NAME`` (``hmmarl.train``, imports torch).
+
 Policies:
 
 - ``hmmarl.Policy``: an exported actor running in the Rust runtime (``crates/policy-runtime``).
@@ -14,7 +18,7 @@ Policies:
 - ``hmmarl.export``: ``save_actor`` / ``load_actor`` for policy files (imports torch).
 
 Errors: ``EnvError`` > ``EnvConfigError`` (> ``AnatomyError``, ``DeviceError``), ``ActionError``,
-``EpisodeError``, ``SimulatorError``; ``PolicyError`` > ``PolicyLoadError`` > ``PolicyIoError``,
+``EpisodeError``, ``SimulatorError``, ``EvaluationError``; ``PolicyError`` > ``PolicyLoadError`` > ``PolicyIoError``,
 ``PolicyFormatError``, ``PolicyMetadataError``, ``PolicyTensorError``, ``PolicyValueError``.
 Bad arguments to ``Policy.act`` / ``act_batch`` raise ``ValueError``.
 """
@@ -32,6 +36,7 @@ from ._native import (
     EnvConfigError,
     EnvError,
     EpisodeError,
+    EvaluationError,
     Policy,
     PolicyError,
     PolicyFormatError,
@@ -45,6 +50,7 @@ from ._native import (
     SimulatorError,
 )
 from .envs import EnvConfig, NavEnv, VecNavEnv, make_env, register
+from .evaluation import evaluate, success_rates
 from .render import save_png
 
 register()
@@ -63,6 +69,7 @@ __all__ = [
     "EnvConfigError",
     "EnvError",
     "EpisodeError",
+    "EvaluationError",
     "NavEnv",
     "Policy",
     "PolicyError",
@@ -76,7 +83,9 @@ __all__ = [
     "Simulator",
     "SimulatorError",
     "VecNavEnv",
+    "evaluate",
     "make_env",
     "register",
+    "success_rates",
     "save_png",
 ]

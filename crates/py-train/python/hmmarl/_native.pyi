@@ -91,7 +91,22 @@ class EpisodeError(EnvError):
 class SimulatorError(EnvError):
     """The simulator cannot do what was asked."""
 
+class EvaluationError(EnvError): ...
+
 def default_options() -> str: ...
+def evaluate(
+    agents: str,
+    mode: str,
+    tasks: list[str],
+    anatomies: list[str],
+    episodes: int,
+    seed: int,
+    max_steps: int | None,
+    devices: str,
+    mouth_search: bool,
+    compliant_walls: bool,
+    drive_slip: bool,
+) -> str: ...
 def write_png(path: str, image: npt.NDArray[np.uint8]) -> None: ...
 def snapshot_from_bytes(data: bytes) -> SimSnapshot: ...
 
