@@ -113,7 +113,7 @@ def test_time_limit_stops_at_a_checkpoint(tmp_path: Path) -> None:
 
 
 def test_shipped_experiments_load_and_bad_files_name_the_key(tmp_path: Path) -> None:
-    for name in ("hm-marl-1", "sa-rl-1"):
+    for name in ("hm-marl-1", "sa-rl-1", "a2r-scratch"):
         exp = load(REPO / "assets" / "train" / f"{name}.toml")
         assert exp.name == name and exp.agents
     cases = {
