@@ -38,6 +38,11 @@ class SacConfig:
     #: Updates in which the actor learns from the BC term only while the critic learns the
     #: values of its policy (a critic fitted to nothing would pull a cloned actor anywhere).
     actor_q_delay_updates: int = 0
+    #: Weight of SAC's actor loss (alpha log pi - Q) beside the BC term; with q_normalise it is
+    #: divided by the batch's mean |Q| (TD3+BC's scaling), so it does not depend on the
+    #: reward's scale.
+    q_weight: float = 1.0
+    q_normalise: bool = False
     log_std_min: float = -5.0
     log_std_max: float = 2.0
     #: Windows per batch.
@@ -211,6 +216,7 @@ def _check(exp: Experiment) -> None:
     need(s.log_std_min < s.log_std_max, "[sac] log_std_min < log_std_max")
     need(s.log_std_min <= s.log_std_init <= s.log_std_max, "[sac] log_std_init within the clamp")
     need(s.actor_q_delay_updates >= 0, "[sac] actor_q_delay_updates >= 0")
+    need(s.q_weight >= 0, "[sac] q_weight >= 0")
     need(s.replay_episodes >= 1 and s.heat_up_steps >= 0, "[sac] replay_episodes, heat_up_steps")
     need(d.episodes >= 0 and d.noise >= 0, "[demo] episodes >= 0, noise >= 0")
     need(d.pretrain_updates >= 0, "[demo] pretrain_updates >= 0")

@@ -199,12 +199,16 @@ class Sac:
         # Actor, through the updated Q heads on the critic's (fixed) encoding.
         action, logp, mean = action_all[:, :-1], logp_all[:, :-1], mean_all[:, :-1]
         pq1, pq2 = self.critic.q(h[:, :-1].detach(), action)
-        loss_pi = actor_loss(logp, torch.min(pq1, pq2), alpha, mask)
+        q_pi = torch.min(pq1, pq2)
+        loss_pi = actor_loss(logp, q_pi, alpha, mask)
         loss_bc = bc_loss(mean, t["lab"], t["lab_mask"])
+        q_scale = cfg.q_weight
+        if cfg.q_normalise:
+            q_scale /= float(masked_mean(q_pi.detach().abs(), mask).clamp(min=1e-3))
         if self.updates < cfg.actor_q_delay_updates:
             total = bc_weight * loss_bc
         else:
-            total = loss_pi + bc_weight * loss_bc if bc_weight > 0 else loss_pi
+            total = q_scale * loss_pi + bc_weight * loss_bc if bc_weight > 0 else q_scale * loss_pi
         self.actor_opt.zero_grad(set_to_none=True)
         total.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
