@@ -33,6 +33,8 @@ PAPER = {
 def cell(m: dict, digits: int) -> str:
     if not m or m.get("n", 0) == 0:
         return "-"
+    if m.get("sd") is None:
+        return f"{m['mean']:.{digits}f}"
     return f"{m['mean']:.{digits}f} ± {m['sd']:.{digits}f}"
 
 
@@ -64,9 +66,8 @@ def main() -> None:
     for t in TASKS:
         h = hm.get(t, ("not run",) * 3)
         s = sa.get(t, ("not run",) * 3)
-        print(
-            f"| {t} | " + " | ".join([*h, *PAPER["HM-MARL-1"][t], *s, *PAPER["SA-RL-1"][t]]) + " |"
-        )
+        p = PAPER[t]
+        print(f"| {t} | " + " | ".join([*h, *p[:3], *s, *p[3:]]) + " |")
 
 
 if __name__ == "__main__":
