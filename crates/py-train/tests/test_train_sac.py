@@ -129,3 +129,24 @@ def test_the_bc_term_pulls_the_actor_to_the_labels() -> None:
     for _ in range(200):
         b = sac.pretrain(batch)
     assert b < 0.5 * a
+
+
+def test_q_weight_and_the_bc_only_phase_gate_the_actor_loss() -> None:
+    batch = _replay().sample(np.random.default_rng(1), 4, 6, 2)
+
+    def actor_change(**kw: object) -> float:
+        torch.manual_seed(0)
+        sac = Sac(SacConfig(lstm_hidden=8, mlp=(16,), batch_windows=4, window=6, burn_in=2, **kw))
+        before = [p.detach().clone() for p in sac.actor.parameters()]
+        sac.update(batch, 0.0)
+        return sum(
+            float((p.detach() - b).abs().sum())
+            for p, b in zip(sac.actor.parameters(), before, strict=True)
+        )
+
+    # No BC term: the actor moves only through SAC's loss, which q_weight 0 and the BC-only phase
+    # switch off.
+    assert actor_change() > 0
+    assert actor_change(q_weight=0.0) == 0
+    assert actor_change(actor_q_delay_updates=5) == 0
+    assert actor_change(q_weight=0.1, q_normalise=True) > 0
