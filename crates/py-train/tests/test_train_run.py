@@ -160,3 +160,24 @@ def test_the_command_line_refuses_to_overwrite_and_resumes(tmp_path: Path) -> No
     assert resumed.returncode == 0 and json.loads(resumed.stdout)[0]["finished"]
     missing = run("--resume", str(tmp_path / "nothing"))
     assert missing.returncode == 2 and "no checkpoint" in missing.stderr
+
+
+def test_async_schedule_does_not_stall_before_the_first_episode_ends(tmp_path: Path) -> None:
+    # No demonstrations and 100-step episodes (400 steps of 4 environments): the collector is
+    # 128 steps ahead of the idle learner (lag limit 64) before any episode ends; it must keep
+    # stepping until one does.
+    import threading
+
+    exp = tiny(
+        env={"anatomy": "patient-01", "max_steps": 100},
+        sac={"heat_up_steps": 64, "env_steps_per_update": 2.0},
+        run={"total_steps": 640, "num_envs": 4, "checkpoint_every": 640, "schedule": "async"},
+        eval={"every_steps": 640, "episodes": 1, "max_steps": 50},
+    )
+    trainer = AgentTrainer(exp, exp.agents[0], tmp_path / "run", quiet=True)
+    done: list[dict] = []
+    worker = threading.Thread(target=lambda: done.append(trainer.train()), daemon=True)
+    worker.start()
+    worker.join(300)
+    assert not worker.is_alive(), "the async schedule stalled"
+    assert done[0]["finished"] and trainer.sac.updates > 0

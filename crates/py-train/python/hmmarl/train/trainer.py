@@ -566,7 +566,10 @@ class LocalCollectors:
                     - sac.heat_up_steps
                     - trainer.sac.updates * (sac.env_steps_per_update)
                 )
-                if ahead > self._lag_limit or self.produced >= trainer.total:
+                # Until an episode has ended the learner has nothing to update on, so the lag
+                # cannot be made up: keep stepping (waiting would deadlock with collect()).
+                empty = len(trainer.online) == 0 and len(trainer.demos) == 0
+                if (ahead > self._lag_limit and not empty) or self.produced >= trainer.total:
                     time.sleep(0.001)
                     continue
                 with self._lock:
