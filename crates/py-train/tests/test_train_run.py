@@ -68,7 +68,8 @@ def test_exported_actor_runs_in_the_rust_runtime_within_1e_5(tmp_path: Path) -> 
     trainer.train()
     best = tmp_path / "run" / "best" / "A1.safetensors"
     provenance = json.loads((tmp_path / "run" / "best" / "A1.json").read_text())
-    assert provenance["task"] == "A1" and provenance["env_steps"] > 0
+    # The best export may be the warm start (0 steps) or a later one.
+    assert provenance["task"] == "A1" and provenance["env_steps"] in (0, 256, 512)
     actor, meta = load_actor(best)
     assert meta.task == "A1" and meta.exploration_steps == provenance["env_steps"]
     policy = hmmarl.Policy.load(str(best))
