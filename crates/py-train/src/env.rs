@@ -1189,11 +1189,32 @@ impl NativeVecEnv {
             .any(|o| matches!(o, Outcome::SteppedAndReset { .. })))
     }
 
-    /// The expert's actions for every environment's current state, `[n, 4]` float32.
-    fn expert_actions<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    /// The expert's actions for every environment's current state, `[n, 4]` float32. With
+    /// `mask`, only the environments whose entry is true ask their expert (the others' rows are
+    /// NaN and their experts do not advance: the expert is stateful, so one that is not asked
+    /// while another controller drives starts fresh from the state it is first asked about).
+    #[pyo3(signature = (mask=None))]
+    fn expert_actions<'py>(
+        &mut self,
+        py: Python<'py>,
+        mask: Option<Vec<bool>>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let n = self.envs.len();
+        if let Some(m) = &mask
+            && m.len() != n
+        {
+            return Err(config_error(
+                "expert_mask",
+                m.len(),
+                &format!("expected one entry per environment ({n})"),
+            ));
+        }
         let mut out = Vec::with_capacity(4 * n);
         for (i, slot) in self.envs.envs_mut().iter_mut().enumerate() {
+            if mask.as_ref().is_some_and(|m| !m[i]) {
+                out.extend([f32::NAN; 4]);
+                continue;
+            }
             out.extend(slot.expert_action().map_err(|e| env_error(i, e))?);
         }
         let a = numpy::ndarray::Array2::from_shape_vec((n, 4), out)

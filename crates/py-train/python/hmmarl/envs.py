@@ -548,10 +548,16 @@ class VecNavEnv(gym.vector.VectorEnv[ObsArray, ActArray, np.ndarray]):
             infos["_final_info"] = mask
         return infos
 
-    def expert_actions(self) -> ActArray:
+    def expert_actions(
+        self, mask: Sequence[bool] | npt.NDArray[np.bool_] | None = None
+    ) -> ActArray:
         """The privileged expert's actions for every environment's current state, ``[N, 4]``
-        float32 (a teacher, never an agent input)."""
-        return self._native.expert_actions()
+        float32 (a teacher, never an agent input). With ``mask``, only the environments whose
+        entry is true ask their expert; the other rows are NaN and those experts do not advance
+        (the expert is stateful: one first asked at a hand-over starts fresh there)."""
+        if mask is None:
+            return self._native.expert_actions()
+        return self._native.expert_actions([bool(m) for m in mask])
 
     def render(self) -> tuple[npt.NDArray[np.uint8], ...] | None:
         """Every environment's fluoroscopy frame (``render_mode="rgb_array"``)."""

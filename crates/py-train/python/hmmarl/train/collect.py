@@ -10,12 +10,15 @@ resumed from a checkpoint continues exactly as the uninterrupted run.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
 
+from .._native import Policy
 from ..envs import EnvConfig, VecNavEnv
 from ..nets import Actor
 from .replay import ACT, Episode
@@ -45,7 +48,7 @@ class Timing:
 
     @classmethod
     def from_dict(cls, d: dict[str, float]) -> Timing:
-        names = ("env", "acting", "update", "sampling", "evaluation", "demos")
+        names = {f.name for f in dataclasses.fields(cls)} - {"extra"}
         return cls(
             **{k: d[k] for k in names if k in d},
             extra={k: v for k, v in d.items() if k not in names},
@@ -83,6 +86,21 @@ class _Track:
         )
 
 
+@dataclass(frozen=True)
+class Handover:
+    """Episodes that start where earlier agents hand over: ``config`` is then a long task in HM
+    mode whose last stage is agent ``agent`` (an index of ``hmmarl.SUB_TASKS``); the stages of
+    the agents in ``policies`` (index -> exported actor) are driven by those frozen agents
+    through the Rust runtime, their LSTM states reset exactly where the evaluator resets them
+    (the TSM's ``reset_hidden_state``). Only the steps of agent ``agent`` are recorded: each
+    stretch of them is one :class:`Episode` (one that ends because the TSM hands control back
+    to an earlier agent counts as truncated). The environment steps of the earlier stages
+    count towards the collector's steps."""
+
+    agent: int
+    policies: dict[int, str]
+
+
 class Collector:
     """Steps ``num_envs`` environments of ``config``.
 
@@ -90,6 +108,8 @@ class Collector:
     ``random=True``), or ``expert`` (the privileged expert, with ``noise`` on every second
     episode of each environment; the clean action is the label). ``labels``: record the
     expert's action for each visited state (needs ``expert_in_info`` for the actor).
+    ``handover``: see :class:`Handover`. ``timing``: where the stepping and acting seconds
+    are added (the trainer's own, so nothing is copied back and forth).
     """
 
     def __init__(
@@ -102,8 +122,17 @@ class Collector:
         labels: bool = False,
         expert: bool = False,
         noise: float = 0.0,
+        handover: Handover | None = None,
+        timing: Timing | None = None,
     ) -> None:
         self.expert = expert
+        self.handover = handover
+        self.prefix: dict[int, Policy] = {}
+        if handover is not None:
+            for k, path in handover.policies.items():
+                policy = Policy.load(path)
+                policy.reset_batch(num_envs)
+                self.prefix[k] = policy
         self.labels = labels or expert
         cfg = config.replace(expert_in_info=self.labels and not expert)
         self.env = VecNavEnv(cfg, num_envs, threads=threads)
@@ -111,7 +140,7 @@ class Collector:
         self.noise = noise
         self.rng = np.random.default_rng(seed)
         self.torch_gen = torch.Generator().manual_seed(seed)
-        self.timing = Timing()
+        self.timing = Timing() if timing is None else timing
         self.steps = 0
         self.episodes_started = np.zeros(num_envs, np.int64)
         self.reseed(seed)
@@ -119,10 +148,39 @@ class Collector:
     def reseed(self, seed: int) -> None:
         obs, info = self.env.reset(seed=seed)
         self.obs = obs
+        self._stage_info(info)
         self.expert_now = info["expert_action"] if "expert_action" in info else None
         self.tracks = [_Track(self.labels) for _ in range(self.num_envs)]
         self.state: tuple[torch.Tensor, torch.Tensor] | None = None
         self.episodes_started += 1
+
+    def get_state(self) -> dict[str, Any]:
+        """What a checkpoint keeps of the collector (its episodes are cut there)."""
+        return {
+            "rng": self.rng.bit_generator.state,
+            "torch_gen": self.torch_gen.get_state(),
+            "episodes_started": self.episodes_started.copy(),
+        }
+
+    def restore(self, state: dict[str, Any], seed: int) -> None:
+        """Continues from :meth:`get_state` after a checkpoint that reseeded with ``seed``."""
+        self.reseed(seed)
+        self.rng.bit_generator.state = state["rng"]
+        self.torch_gen.set_state(state["torch_gen"])
+        self.episodes_started = np.asarray(state["episodes_started"]).copy()
+
+    def _stage_info(self, info: dict[str, Any]) -> None:
+        """Which agent the TSM made active for the next action, and whether its LSTM state
+        starts afresh (hand-over runs only)."""
+        if self.handover is not None:
+            self.agent = np.asarray(info["agent"]).copy()
+            self.fresh = np.asarray(info["reset_hidden_state"], bool).copy()
+
+    def active(self) -> np.ndarray:
+        """Rows whose next action is the trained agent's (and is recorded)."""
+        if self.handover is None:
+            return np.ones(self.num_envs, bool)
+        return self.agent == self.handover.agent
 
     def cut(self, seed: int) -> list[Episode]:
         """Ends every running episode as truncated (kept, bootstrapped from its last
@@ -136,15 +194,36 @@ class Collector:
         return out
 
     def _actions(self, actor: Actor | None, random: bool) -> np.ndarray:
+        actions = self._own_actions(actor, random)
+        if self.handover is not None:
+            for k, policy in self.prefix.items():
+                rows = self.agent == k
+                if rows.any():
+                    # Every row steps (the batch is fixed); a row's state matters only while
+                    # its agent is active, and each activation resets it (reset_hidden_state).
+                    a = policy.act_batch(self.obs, reset=self.fresh)
+                    actions[rows] = a[rows]
+        return actions
+
+    def _own_actions(self, actor: Actor | None, random: bool) -> np.ndarray:
         n = self.num_envs
         if self.expert:
-            clean = self.env.expert_actions()
+            if self.handover is None:
+                clean = self.env.expert_actions()
+            else:
+                # Only the trained stage's rows ask the expert: it starts fresh at a hand-over.
+                clean = self.env.expert_actions(self.active())
+                clean = np.where(np.isnan(clean), 0.0, clean).astype(np.float32)
             noisy = (self.episodes_started % 2 == 1)[:, None] & (self.noise > 0)
             jitter = self.rng.normal(0.0, self.noise, (n, ACT)).astype(np.float32)
             self.expert_now = clean
             return np.where(noisy, np.clip(clean + jitter, -1.0, 1.0), clean).astype(np.float32)
         if random or actor is None:
             return self.rng.uniform(-1.0, 1.0, (n, ACT)).astype(np.float32)
+        if self.handover is not None and self.state is not None and self.fresh.any():
+            keep = torch.as_tensor(~self.fresh, dtype=torch.float32).view(1, -1, 1)
+            keep = keep.to(self.state[0].device)
+            self.state = (self.state[0] * keep, self.state[1] * keep)
         device = next(actor.parameters()).device
         with torch.no_grad():
             x = torch.as_tensor(self.obs, dtype=torch.float32).unsqueeze(1).to(device)
@@ -163,6 +242,7 @@ class Collector:
         for _ in range(steps):
             t0 = time.perf_counter()
             actions = self._actions(actor, random)
+            active = self.active()
             t1 = time.perf_counter()
             obs, rewards, terminated, truncated, info = self.env.step(actions)
             t2 = time.perf_counter()
@@ -170,16 +250,25 @@ class Collector:
             self.timing.env += t2 - t1
             self.steps += self.num_envs
             ended = terminated | truncated
+            self._stage_info(info)
+            handed_back = ~ended & active & ~self.active()
             for i in range(self.num_envs):
                 tr = self.tracks[i]
-                tr.obs.append(self.obs[i].copy())
-                tr.actions.append(actions[i].copy())
-                tr.rewards.append(float(rewards[i]))
-                if tr.labels is not None:
-                    label = self.expert_now[i] if self.expert_now is not None else None
-                    tr.labels.append(
-                        np.full(ACT, np.nan, np.float32) if label is None else label.copy()
-                    )
+                if active[i]:
+                    tr.obs.append(self.obs[i].copy())
+                    tr.actions.append(actions[i].copy())
+                    tr.rewards.append(float(rewards[i]))
+                    if tr.labels is not None:
+                        label = self.expert_now[i] if self.expert_now is not None else None
+                        tr.labels.append(
+                            np.full(ACT, np.nan, np.float32) if label is None else label.copy()
+                        )
+                if handed_back[i]:
+                    e = tr.episode(obs[i].copy(), False, False)
+                    if e is not None:
+                        done.append(e)
+                        returns.append(float(e.rewards.sum()))
+                    self.tracks[i] = _Track(self.labels)
                 if ended[i]:
                     final = info["final_obs"][i]
                     success = bool(info["final_info"]["success"][i])
@@ -201,11 +290,24 @@ class Collector:
 
 
 def demonstrations(
-    config: EnvConfig, episodes: int, noise: float, seed: int, num_envs: int = 8, threads: int = 1
+    config: EnvConfig,
+    episodes: int,
+    noise: float,
+    seed: int,
+    num_envs: int = 8,
+    threads: int = 1,
+    handover: Handover | None = None,
 ) -> list[Episode]:
-    """``episodes`` expert episodes (every second one with action noise, labels clean)."""
+    """``episodes`` expert episodes (every second one with action noise, labels clean); with
+    ``handover``, from where the earlier agents hand over."""
     collector = Collector(
-        config, min(num_envs, max(1, episodes)), seed, threads=threads, expert=True, noise=noise
+        config,
+        min(num_envs, max(1, episodes)),
+        seed,
+        threads=threads,
+        expert=True,
+        noise=noise,
+        handover=handover,
     )
     out: list[Episode] = []
     while len(out) < episodes:

@@ -123,6 +123,23 @@ class AgentSpec:
     task: str
     steps: int | None = None
     env: dict[str, Any] = field(default_factory=dict)
+    #: A directory holding the previous stages' agents (``A1.safetensors``, and ``A2R`` /
+    #: ``A2L`` for an A3 agent): episodes then start where those agents hand over to this one,
+    #: as in the TSM's chain at run time, instead of at the expert's start states (see
+    #: :data:`HANDOVER_TASKS`). None: the sub-task's own episodes.
+    handover: str | None = None
+    #: With ``handover``: the share of the demonstrations that start at a hand-over (the rest
+    #: at the sub-task's own start states).
+    handover_demos: float = 0.5
+    #: With ``handover``: the step limit of the whole chained episode (the previous stages'
+    #: steps included).
+    handover_max_steps: int = 1500
+
+
+#: The long task (HM mode) whose last stage is the sub-task: its earlier stages hand over.
+HANDOVER_TASKS = {"A2R": "A12R", "A2L": "A12L", "A3R": "A123R", "A3L": "A123L"}
+#: The sub-task agents that drive the earlier stages of each hand-over task.
+HANDOVER_PREFIX = {"A2R": ("A1",), "A2L": ("A1",), "A3R": ("A1", "A2R"), "A3L": ("A1", "A2L")}
 
 
 @dataclass(frozen=True)
@@ -146,6 +163,17 @@ class Experiment:
             return EnvConfig(**options)
         except TypeError as err:
             raise ConfigError(f"{self.source}: [env] of {agent.task}: {err}") from None
+
+    def handover_config(self, agent: AgentSpec) -> EnvConfig:
+        """With ``agent.handover``: the chained long task whose last stage is ``agent``'s."""
+        options = {
+            **self.env,
+            **agent.env,
+            "task": HANDOVER_TASKS[agent.task],
+            "mode": "hm",
+            "max_steps": agent.handover_max_steps,
+        }
+        return EnvConfig(**options)
 
     def agent(self, task: str) -> AgentSpec:
         for a in self.agents:
@@ -232,6 +260,7 @@ def _check(exp: Experiment) -> None:
     need(len(set(tasks)) == len(tasks), f"agents repeat a task: {tasks}")
     for a in exp.agents:
         exp.env_config(a)  # raises on a bad [env]
+        need(a.handover is None or exp.mode == "hm", f"{a.task}: handover needs mode = 'hm'")
 
 
 def load(path: str | os.PathLike[str]) -> Experiment:
@@ -258,16 +287,47 @@ def from_dict(data: dict[str, Any], source: str = "<config>") -> Experiment:
     for i, a in enumerate(raw_agents):
         if not isinstance(a, dict) or not isinstance(a.get("task"), str):
             raise ConfigError(f"{source}: agents[{i}] needs a task name")
-        extra = set(a) - {"task", "steps", "env"}
+        extra = set(a) - {
+            "task",
+            "steps",
+            "env",
+            "handover",
+            "handover_demos",
+            "handover_max_steps",
+        }
         if extra:
             raise ConfigError(f"{source}: agents[{i}]: unknown keys {sorted(extra)}")
+        handover = a.get("handover")
+        if handover is not None:
+            if not isinstance(handover, str):
+                raise ConfigError(f"{source}: agents[{i}].handover must be a directory path")
+            if a["task"] not in HANDOVER_TASKS:
+                raise ConfigError(
+                    f"{source}: agents[{i}].handover: {a['task']} has no earlier stage "
+                    f"(hand-overs exist for {sorted(HANDOVER_TASKS)})"
+                )
+        share = a.get("handover_demos", 0.5)
+        if not isinstance(share, int | float) or isinstance(share, bool) or not 0 <= share <= 1:
+            raise ConfigError(f"{source}: agents[{i}].handover_demos must be within [0, 1]")
+        limit = a.get("handover_max_steps", 1500)
+        if not isinstance(limit, int) or isinstance(limit, bool) or limit < 1:
+            raise ConfigError(f"{source}: agents[{i}].handover_max_steps must be an integer >= 1")
         steps = a.get("steps")
         if steps is not None and (not isinstance(steps, int) or steps < 1):
             raise ConfigError(f"{source}: agents[{i}].steps must be an integer >= 1")
         env = a.get("env", {})
         if not isinstance(env, dict):
             raise ConfigError(f"{source}: agents[{i}].env must be a table")
-        agents.append(AgentSpec(task=a["task"], steps=steps, env=dict(env)))
+        agents.append(
+            AgentSpec(
+                task=a["task"],
+                steps=steps,
+                env=dict(env),
+                handover=handover,
+                handover_demos=float(share),
+                handover_max_steps=limit,
+            )
+        )
     name = data.get("name", Path(source).stem)
     seed = data.get("seed", 0)
     if not isinstance(name, str) or not isinstance(seed, int) or seed < 0:

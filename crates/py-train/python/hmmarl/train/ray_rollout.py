@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
 import ray
 import torch
 
@@ -52,34 +51,19 @@ class RolloutWorker:
         return self.collector.cut(seed)
 
     def get_state(self) -> dict[str, Any]:
-        c = self.collector
-        return {
-            "rng": c.rng.bit_generator.state,
-            "torch_gen": c.torch_gen.get_state(),
-            "episodes_started": c.episodes_started.copy(),
-        }
+        return self.collector.get_state()
 
     def restore(self, state: dict[str, Any], seed: int) -> None:
-        c = self.collector
-        c.reseed(seed)
-        c.rng.bit_generator.state = state["rng"]
-        c.torch_gen.set_state(state["torch_gen"])
-        c.episodes_started = np.asarray(state["episodes_started"]).copy()
-
-
-class _Remote:
-    """Stands for a worker's collector in checkpoints (``trainer.state`` reads these)."""
-
-    def __init__(self, state: dict[str, Any]) -> None:
-        self.rng = np.random.default_rng()
-        self.rng.bit_generator.state = state["rng"]
-        self.torch_gen = torch.Generator()
-        self.torch_gen.set_state(state["torch_gen"])
-        self.episodes_started = state["episodes_started"]
+        self.collector.restore(state, seed)
 
 
 class RayCollectors:
     def __init__(self, trainer: Any, address: str | None) -> None:
+        if trainer.handover is not None:
+            raise ValueError(
+                f"{trainer.task}: hand-over training (handover = ...) runs local collectors "
+                "only; drop --ray"
+            )
         if not ray.is_initialized():
             ray.init(address=address, include_dashboard=False, log_to_driver=False)
         r, s = trainer.exp.run, trainer.exp.sac
@@ -99,9 +83,8 @@ class RayCollectors:
         self.pending: list[Any] = []
         self.timing = trainer.timing
 
-    @property
-    def collectors(self) -> list[Any]:
-        return [_Remote(s) for s in ray.get([w.get_state.remote() for w in self.workers])]
+    def collector_states(self) -> list[dict[str, Any]]:
+        return list(ray.get([w.get_state.remote() for w in self.workers]))
 
     def restore(self, states: list[dict[str, Any]], seed: int) -> None:
         ray.get(

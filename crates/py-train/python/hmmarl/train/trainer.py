@@ -31,10 +31,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .. import export
+from .. import SUB_TASKS, export
 from ..evaluation import evaluate
-from .collect import Collector, Timing, demonstrations
-from .config import AgentSpec, Experiment
+from .collect import Collector, Handover, Timing, demonstrations
+from .config import HANDOVER_PREFIX, HANDOVER_TASKS, AgentSpec, Experiment
 from .replay import Batch, EpisodeReplay
 from .sac import Sac
 
@@ -53,20 +53,17 @@ CURVE_FIELDS = [
 
 
 def git_commit() -> str:
-    try:
+    """The checkout's commit (``-dirty`` with uncommitted changes to tracked files)."""
+
+    def git(*args: str) -> str:
         root = Path(__file__).resolve().parents[5]
-        commit = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"],
-            capture_output=True,
-            text=True,
-            check=True,
+        return subprocess.run(
+            ["git", "-C", str(root), *args], capture_output=True, text=True, check=True
         ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
+
+    try:
+        commit = git("rev-parse", "--short=12", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no")
         return commit + ("-dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError, IndexError):
         return "unknown"
@@ -116,6 +113,26 @@ class AgentTrainer:
         self.task = spec.task
         self.total = exp.steps(spec)
         self.env_config = exp.env_config(spec)
+        self.handover: Handover | None = None
+        self.handover_files: dict[str, Path] = {}
+        # The rollouts' environment: the sub-task's, or the chained long task (hand-over).
+        self.collect_config = self.env_config
+        if spec.handover is not None:
+            if exp.mode != "hm":
+                raise ValueError(f"{self.task}: handover needs mode = 'hm'")
+            for name in HANDOVER_PREFIX[self.task]:
+                path = Path(spec.handover) / f"{name}.safetensors"
+                if not path.is_file():
+                    raise FileNotFoundError(
+                        f"{self.task}: handover = {spec.handover!r} has no {name}.safetensors "
+                        f"(the agent of the stage before {self.task})"
+                    )
+                self.handover_files[name] = path
+            self.handover = Handover(
+                agent=SUB_TASKS.index(self.task),
+                policies={SUB_TASKS.index(n): str(p) for n, p in self.handover_files.items()},
+            )
+            self.collect_config = exp.handover_config(spec)
         self.quiet = quiet
         self.use_ray = use_ray
         self.ray_address = ray_address
@@ -140,7 +157,8 @@ class AgentTrainer:
     def _collector_seed(self, k: int) -> int:
         return _seed(self.seed, 3, k)
 
-    def state(self, collectors: list[Collector]) -> dict[str, Any]:
+    def state(self, collectors: list[dict[str, Any]]) -> dict[str, Any]:
+        """The checkpoint; ``collectors``: each collector's ``get_state()``."""
         return {
             "format": "hmmarl-train-checkpoint-1",
             "task": self.task,
@@ -152,17 +170,10 @@ class AgentTrainer:
             "timing": self.timing.as_dict(),
             "rng": self.rng.bit_generator.state,
             "update_gen": self.update_gen.get_state(),
-            "collectors": [
-                {
-                    "rng": c.rng.bit_generator.state,
-                    "torch_gen": c.torch_gen.get_state(),
-                    "episodes_started": c.episodes_started.copy(),
-                }
-                for c in collectors
-            ],
+            "collectors": collectors,
         }
 
-    def save(self, collectors: list[Collector]) -> None:
+    def save(self, collectors: list[dict[str, Any]]) -> None:
         path = self.out / CHECKPOINT
         tmp = path.with_suffix(".pt.tmp")
         torch.save(self.state(collectors), tmp)
@@ -272,7 +283,7 @@ class AgentTrainer:
         self.sac.actor.to(self.sac.device)
 
     def provenance(self, success: float) -> dict[str, Any]:
-        return {
+        out = {
             "task": self.task,
             "experiment": self.exp.to_dict(),
             "commit": git_commit(),
@@ -283,6 +294,15 @@ class AgentTrainer:
             "timing_s": {k: round(v, 1) for k, v in self.timing.as_dict().items()},
             "torch": torch.__version__,
         }
+        if self.handover_files:
+            import hashlib
+
+            out["handover"] = {
+                name: {"path": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest()}
+                for name, p in self.handover_files.items()
+            }
+            out["eval_task"] = HANDOVER_TASKS[self.task]
+        return out
 
     def run_eval(self) -> dict[str, Any]:
         e = self.exp.eval
@@ -290,10 +310,13 @@ class AgentTrainer:
         t0 = time.perf_counter()
         folder = self.out / "eval" / f"{p.env_steps:09d}"
         self.export(folder / f"{self.task}.safetensors")
+        # A hand-over agent is chosen on its chain (the long task, the earlier agents beside it).
+        for name, path in self.handover_files.items():
+            shutil.copy(path, folder / f"{name}.safetensors")
         report = evaluate(
             folder,
-            mode="sa",
-            tasks=[self.task],
+            mode="hm" if self.handover_files else "sa",
+            tasks=[HANDOVER_TASKS[self.task] if self.handover_files else self.task],
             anatomies=e.anatomies,
             episodes=e.episodes,
             seed=e.seed,
@@ -348,16 +371,29 @@ class AgentTrainer:
         exp = self.exp
         if resumed is None and exp.demo.episodes > 0:
             t0 = time.perf_counter()
-            demo_cfg = self.env_config
-            for ep in demonstrations(
-                demo_cfg,
-                exp.demo.episodes,
-                exp.demo.noise,
-                _seed(self.seed, 4),
-                exp.run.num_envs,
-                exp.run.env_threads,
-            ):
-                self.demos.add(ep)
+            n = exp.demo.episodes
+            handed = round(n * self.spec.handover_demos) if self.handover is not None else 0
+            if n - handed > 0:
+                for ep in demonstrations(
+                    self.env_config,
+                    n - handed,
+                    exp.demo.noise,
+                    _seed(self.seed, 4),
+                    exp.run.num_envs,
+                    exp.run.env_threads,
+                ):
+                    self.demos.add(ep)
+            if handed > 0:
+                for ep in demonstrations(
+                    self.collect_config,
+                    handed,
+                    exp.demo.noise,
+                    _seed(self.seed, 5),
+                    exp.run.num_envs,
+                    exp.run.env_threads,
+                    handover=self.handover,
+                ):
+                    self.demos.add(ep)
             self.timing.demos += time.perf_counter() - t0
         if resumed is None and exp.demo.pretrain_updates > 0:
             t0 = time.perf_counter()
@@ -448,7 +484,7 @@ class AgentTrainer:
                     self.online.add(e)
                 p.next_checkpoint += self.exp.run.checkpoint_every
                 p.wall_s = time.perf_counter() - start
-                self.save(pool.collectors)
+                self.save(pool.collector_states())
                 saved_here += 1
                 if (
                     self.stop_after_checkpoints is not None
@@ -485,14 +521,14 @@ class LocalCollectors:
     def __init__(self, trainer: AgentTrainer) -> None:
         r = trainer.exp.run
         self.collector = Collector(
-            trainer.env_config,
+            trainer.collect_config,
             r.num_envs,
             trainer._collector_seed(0),
             threads=r.env_threads,
             labels=trainer.exp.demo.label_online,
+            handover=trainer.handover,
+            timing=trainer.timing,
         )
-        self.collectors = [self.collector]
-        self.timing = trainer.timing
         self.steps_per_round = max(1, math.ceil(64 / r.num_envs))
         self.async_ = r.schedule == "async"
         self._thread: threading.Thread | None = None
@@ -504,26 +540,15 @@ class LocalCollectors:
         self._acting = None
         self._lag_limit = 0
 
-    def restore(self, states: list[dict[str, Any]], seed: int) -> None:
-        c = self.collector
-        c.reseed(seed)
-        st = states[0]
-        c.rng.bit_generator.state = st["rng"]
-        c.torch_gen.set_state(st["torch_gen"])
-        c.episodes_started = np.asarray(st["episodes_started"]).copy()
+    def collector_states(self) -> list[dict[str, Any]]:
+        return [self.collector.get_state()]
 
-    def _sync_timing(self) -> None:
-        c = self.collector.timing
-        self.timing.env, self.timing.acting = c.env, c.acting
+    def restore(self, states: list[dict[str, Any]], seed: int) -> None:
+        self.collector.restore(states[0], seed)
 
     def collect(self, trainer: AgentTrainer, random: bool) -> tuple[list[Any], int]:
         if not self.async_:
-            self.collector.timing.env, self.collector.timing.acting = (
-                self.timing.env,
-                self.timing.acting,
-            )
             episodes, _ = self.collector.step(trainer.sac.actor, self.steps_per_round, random)
-            self._sync_timing()
             return episodes, self.steps_per_round * self.collector.num_envs
         if self._thread is None:
             self._start(trainer)
@@ -536,17 +561,12 @@ class LocalCollectors:
             time.sleep(0.002)
         episodes = [e for batch, _ in items for e in batch]
         steps = sum(s for _, s in items)
-        self._sync_timing()
         return episodes, steps
 
     def _start(self, trainer: AgentTrainer) -> None:
         import copy
 
         self._acting = copy.deepcopy(trainer.sac.actor).to("cpu")
-        self.collector.timing.env, self.collector.timing.acting = (
-            self.timing.env,
-            self.timing.acting,
-        )
         # The collector may run this many environment steps ahead of the updates owed.
         self._lag_limit = int(trainer.exp.sac.env_steps_per_update * 32)
         self.produced = trainer.progress.env_steps
