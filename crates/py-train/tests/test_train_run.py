@@ -146,15 +146,21 @@ def test_the_command_line_refuses_to_overwrite_and_resumes(tmp_path: Path) -> No
         "heat_up_steps = 32\nenv_steps_per_update = 32.0\n"
         "[eval]\nevery_steps = 128\nepisodes = 1\nmax_steps = 50\n"
         "[run]\ntotal_steps = 128\nnum_envs = 2\ncheckpoint_every = 64\n"
-        '[[agents]]\ntask = "A1"\n'
+        '[[agents]]\ntask = "A1"\n[[agents]]\ntask = "A2L"\nsteps = 64\n'
     )
     run = lambda *a: subprocess.run(  # noqa: E731
         [sys.executable, "-m", "hmmarl.train", str(cfg), *a], capture_output=True, text=True
     )
     out = tmp_path / "run"
-    done = run("--out", str(out), "--quiet")
+    done = run("--out", str(out), "--quiet", "--agent", "A1")
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)[0]["env_steps"] == 128
+    again = run("--out", str(out), "--agent", "A1")
+    assert again.returncode == 2 and "--resume" in again.stderr
+    # Another agent of the same run may go into the same folder.
+    other = run("--out", str(out), "--quiet", "--agent", "A2L")
+    assert other.returncode == 0, other.stderr
+    assert [r["task"] for r in json.loads(other.stdout)] == ["A2L"]
     again = run("--out", str(out))
     assert again.returncode == 2 and "--resume" in again.stderr
     resumed = run("--resume", str(out), "--quiet")

@@ -51,6 +51,12 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"hmmarl-train: {err}", file=sys.stderr)
         return 2
+    unknown = [a for a in args.agent if a not in [s.task for s in exp.agents]]
+    if unknown:
+        print(f"hmmarl-train: --agent {unknown}: not in {args.config}", file=sys.stderr)
+        return 2
+    # Only the agents this call trains: another agent of the same run may be done already.
+    selected = [a for a in exp.agents if not args.agent or a.task in args.agent]
     if args.resume is not None:
         out = args.resume
         if not any((out / a.task / CHECKPOINT).exists() for a in exp.agents):
@@ -58,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     else:
         out = args.out or Path("runs") / exp.name
-        existing = [a.task for a in exp.agents if (out / a.task / CHECKPOINT).exists()]
+        existing = [a.task for a in selected if (out / a.task / CHECKPOINT).exists()]
         if existing:
             print(
                 f"hmmarl-train: {out} already holds checkpoints of {existing}; "
@@ -66,10 +72,6 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 2
-    unknown = [a for a in args.agent if a not in [s.task for s in exp.agents]]
-    if unknown:
-        print(f"hmmarl-train: --agent {unknown}: not in {args.config}", file=sys.stderr)
-        return 2
     results = train(
         exp,
         out,
