@@ -227,3 +227,102 @@ fn malformed_recording_names_file_line_and_column() {
         "{stderr}"
     );
 }
+
+/// A camera 1 px = 0.25 mm, 10 degrees rotated, y flipped, looking at a phantom whose image
+/// frame has its origin at the isocentre (pixel (320, 240)).
+fn camera_to_image(p: [f64; 2]) -> [f64; 2] {
+    let (s, c) = 10f64.to_radians().sin_cos();
+    let (u, v) = (p[0] - 320.0, 240.0 - p[1]);
+    [0.25 * (c * u - s * v), 0.25 * (s * u + c * v)]
+}
+
+fn fiducial_csv(offset_last_mm: f64) -> String {
+    let mut csv = String::from(
+        "# six fiducials on the phantom plate\ntracker_x,tracker_y,image_x_mm,image_y_mm\n",
+    );
+    let pts = [
+        [40.0, 30.0],
+        [600.0, 40.0],
+        [610.0, 450.0],
+        [30.0, 440.0],
+        [320.0, 240.0],
+        [200.0, 350.0],
+    ];
+    for (k, p) in pts.iter().enumerate() {
+        let mut m = camera_to_image(*p);
+        if k == pts.len() - 1 {
+            m[0] += offset_last_mm;
+        }
+        csv.push_str(&format!("{},{},{},{}\n", p[0], p[1], m[0], m[1]));
+    }
+    csv
+}
+
+#[test]
+fn calibrate_fits_writes_a_loadable_file_and_refuses_bad_fiducials() {
+    let dir = tempfile::tempdir().unwrap();
+    let points = dir.path().join("fiducials.csv");
+    let out = dir.path().join("calibration.toml");
+    std::fs::write(&points, fiducial_csv(0.0)).unwrap();
+    let o = hmmarl()
+        .args([
+            "tracker",
+            "calibrate",
+            points.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["correspondences"], 6);
+    assert!(report["max_mm"].as_f64().unwrap() < 1e-9, "{report}");
+    let cal = control::Calibration::load(&out).unwrap();
+    // A point that is not a fiducial maps where the camera model says.
+    let want = camera_to_image([123.0, 321.0]);
+    let got = cal.to_image([123.0, 321.0]).unwrap();
+    assert!(
+        (got[0] - want[0]).abs() < 1e-9 && (got[1] - want[1]).abs() < 1e-9,
+        "{got:?} vs {want:?}"
+    );
+
+    // One fiducial 2 mm off: the residual exceeds the 1 mm default, nothing is written.
+    let out2 = dir.path().join("bad.toml");
+    std::fs::write(&points, fiducial_csv(2.0)).unwrap();
+    let o = hmmarl()
+        .args([
+            "tracker",
+            "calibrate",
+            points.to_str().unwrap(),
+            "--out",
+            out2.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("exceeds --max-residual-mm"), "{err}");
+    assert!(!out2.exists());
+
+    // A malformed line is named.
+    std::fs::write(
+        &points,
+        "tracker_x,tracker_y,image_x_mm,image_y_mm\n1,2,3,4\n1,2,x,4\n",
+    )
+    .unwrap();
+    let o = hmmarl()
+        .args([
+            "tracker",
+            "calibrate",
+            points.to_str().unwrap(),
+            "--out",
+            out2.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("fiducials.csv:3: image_x_mm"), "{err}");
+}

@@ -1,10 +1,11 @@
-//! `hmmarl tracker ...` subcommands: watch tip samples, replay recordings, send operator commands.
+//! `hmmarl tracker ...` subcommands: watch tip samples, replay recordings, send operator commands,
+//! fit the tracker -> image-plane calibration.
 //!
 //! All three talk to the same iceoryx2 services as the controller (see
 //! `crates/tracker-ipc/README.md`); `--prefix` / `--root` select an isolated iceoryx2 domain
 //! (tests use one each), `--service` another service name.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -102,6 +103,21 @@ enum Command {
         #[arg(long, default_value_t = 5.0)]
         wait_subscriber_s: f64,
     },
+    /// Fit the tracker -> C-arm image-plane homography to fiducial correspondences and write the
+    /// calibration file (formats: crates/control/README.md).
+    Calibrate {
+        /// CSV of correspondences: `tracker_x,tracker_y,image_x_mm,image_y_mm`, >= 4 rows.
+        points: PathBuf,
+        /// Calibration file to write (TOML).
+        #[arg(long)]
+        out: PathBuf,
+        /// Refuse a fit whose largest residual exceeds this, mm.
+        #[arg(long, default_value_t = 1.0)]
+        max_residual_mm: f64,
+        /// Print the fit report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Send one operator command to the controller.
     Operator {
         /// The command.
@@ -153,7 +169,70 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             sequence,
             wait_subscriber_s,
         } => operator(command, &domain, sequence, wait_subscriber_s),
+        Command::Calibrate {
+            points,
+            out,
+            max_residual_mm,
+            json,
+        } => calibrate(&points, &out, max_residual_mm, json),
     }
+}
+
+fn calibrate(points: &Path, out: &Path, max_residual_mm: f64, json: bool) -> anyhow::Result<()> {
+    if !(max_residual_mm.is_finite() && max_residual_mm > 0.0) {
+        bail!("--max-residual-mm must be a positive number, got {max_residual_mm}");
+    }
+    let text = std::fs::read_to_string(points)
+        .with_context(|| format!("cannot read {}", points.display()))?;
+    let pts = control::calibration::parse_correspondences(&text, &points.display().to_string())?;
+    let cal = control::Calibration::fit(&pts)
+        .with_context(|| format!("{}: cannot fit a homography", points.display()))?;
+    let fit = cal.fit.expect("a fitted calibration has a fit report");
+    // Per-point residuals: the operator needs to see which fiducial is off, not only the RMS.
+    let residuals: Vec<f64> = pts
+        .iter()
+        .map(|p| {
+            cal.to_image(p.tracker)
+                .map(|m| ((m[0] - p.image_mm[0]).powi(2) + (m[1] - p.image_mm[1]).powi(2)).sqrt())
+                .unwrap_or(f64::INFINITY)
+        })
+        .collect();
+    if json {
+        println!(
+            "{}",
+            json!({
+                "correspondences": fit.correspondences,
+                "rms_mm": fit.rms_mm,
+                "max_mm": fit.max_mm,
+                "residuals_mm": residuals,
+                "out": out.display().to_string(),
+            })
+        );
+    } else {
+        println!("{} correspondences", fit.correspondences);
+        for (i, (p, r)) in pts.iter().zip(&residuals).enumerate() {
+            println!(
+                "  {i:>3}: tracker ({:.2}, {:.2}) -> image ({:.3}, {:.3}) mm: residual {r:.3} mm",
+                p.tracker[0], p.tracker[1], p.image_mm[0], p.image_mm[1]
+            );
+        }
+        println!(
+            "residual: rms {:.3} mm, max {:.3} mm",
+            fit.rms_mm, fit.max_mm
+        );
+    }
+    if fit.max_mm > max_residual_mm {
+        bail!(
+            "largest residual {:.3} mm exceeds --max-residual-mm {max_residual_mm}: check the fiducials (nothing written)",
+            fit.max_mm
+        );
+    }
+    std::fs::write(out, cal.to_toml_string())
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    if !json {
+        println!("wrote {}", out.display());
+    }
+    Ok(())
 }
 
 fn seconds(name: &str, value: f64) -> anyhow::Result<Duration> {

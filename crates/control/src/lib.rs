@@ -1,0 +1,21 @@
+//! The control pipeline's pure parts: calibration of the tracker frame, action scaling, the
+//! clarabel safety filter and the shared-autonomy state machine.
+//!
+//! No I/O, no clock, no threads: every function takes its inputs (time included) and returns
+//! its outputs, so the robot loop, the rehearsal and a replay of a recording compute the same
+//! bits. See the crate README for the contract and what is still to come (the tick that joins
+//! these with the TSM and the policy).
+
+#![warn(missing_docs)]
+
+pub mod autonomy;
+pub mod calibration;
+pub mod safety;
+pub mod scaling;
+
+pub use autonomy::{Autonomy, Command, Ending, Event, Fault, Motion, PauseReason, Rejected, State};
+pub use calibration::{Calibration, CalibrationError, Correspondence, FitReport};
+pub use safety::{
+    FilterInput, FilterOutcome, Infeasible, OperatorBound, SafetyFilter, SafetyLimits,
+};
+pub use scaling::{ACTION_DIM, ActionError, ActionScale};
