@@ -10,12 +10,14 @@
 
 pub mod autonomy;
 pub mod calibration;
+pub mod command;
 pub mod gate;
 pub mod safety;
 pub mod scaling;
 
 pub use autonomy::{Autonomy, Command, Ending, Event, Fault, Motion, PauseReason, Rejected, State};
 pub use calibration::{Calibration, CalibrationError, Correspondence, FitReport};
+pub use command::{CommandStage, Commanded, DeviceCommand, HoldCause, StageInput};
 pub use gate::{FrameInfo, Gate, HoldReason, TrackerGate};
 pub use safety::{
     FilterInput, FilterOutcome, Infeasible, OperatorBound, SafetyFilter, SafetyLimits,
