@@ -32,22 +32,24 @@ def main() -> int:
     args.dest.mkdir(parents=True, exist_ok=True)
     docs = args.docs / args.run.name
     docs.mkdir(parents=True, exist_ok=True)
-    curves = []
     for folder in agents:
         task = folder.name
         shutil.copy(folder / "best" / f"{task}.safetensors", args.dest / f"{task}.safetensors")
         shutil.copy(folder / "best" / f"{task}.json", args.dest / f"{task}.json")
         shutil.copy(folder / "curves.csv", docs / f"{task}.csv")
         shutil.copy(folder / "curve.png", docs / f"{task}.png")
-        with open(folder / "curves.csv") as f:
+    # The combined picture holds every agent shipped to this docs folder, also those shipped
+    # from an earlier run folder (agents are often trained one session at a time).
+    curves = []
+    for csv_path in sorted(docs.glob("*.csv")):
+        with open(csv_path) as f:
             rows = [
                 {k: float(v) if v not in ("", "nan") else float("nan") for k, v in r.items()}
                 for r in csv.DictReader(f)
             ]
-        curves.append((task, rows))
-        print(
-            f"{task}: {len(rows)} evaluations, best {max(r['eval_success_pct'] for r in rows):.0f} %"
-        )
+        curves.append((csv_path.stem, rows))
+        best = max(r["eval_success_pct"] for r in rows)
+        print(f"{csv_path.stem}: {len(rows)} evaluations, best {best:.0f} %")
     learning_curve([], docs / "curves.png", args.run.name, other=curves)
     return 0
 

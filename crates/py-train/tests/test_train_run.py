@@ -114,7 +114,14 @@ def test_time_limit_stops_at_a_checkpoint(tmp_path: Path) -> None:
 
 
 def test_shipped_experiments_load_and_bad_files_name_the_key(tmp_path: Path) -> None:
-    for name in ("hm-marl-1", "sa-rl-1", "a2r-scratch"):
+    for name in (
+        "hm-marl-1",
+        "hm-marl-1-handover",
+        "hm-marl-1-dagger",
+        "hm-marl-1-dagger-bc",
+        "sa-rl-1",
+        "a2r-scratch",
+    ):
         exp = load(REPO / "assets" / "train" / f"{name}.toml")
         assert exp.name == name and exp.agents
     cases = {
