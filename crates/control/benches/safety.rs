@@ -106,8 +106,19 @@ fn main() {
         let body: Vec<String> = rows
             .iter()
             .map(|(n, c, p50, p99, max)| {
+                // JSON has no NaN: a kind with no ticks reports nulls.
+                let num = |v: f64| {
+                    if v.is_finite() {
+                        format!("{v:.3}")
+                    } else {
+                        "null".to_string()
+                    }
+                };
                 format!(
-                    "\"{n}\": {{\"ticks\": {c}, \"p50_us\": {p50:.3}, \"p99_us\": {p99:.3}, \"max_us\": {max:.3}}}"
+                    "\"{n}\": {{\"ticks\": {c}, \"p50_us\": {}, \"p99_us\": {}, \"max_us\": {}}}",
+                    num(*p50),
+                    num(*p99),
+                    num(*max)
                 )
             })
             .collect();
