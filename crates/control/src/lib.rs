@@ -12,6 +12,8 @@ pub mod autonomy;
 pub mod calibration;
 pub mod command;
 pub mod gate;
+pub mod observation;
+pub mod perception;
 pub mod safety;
 pub mod scaling;
 
@@ -19,6 +21,7 @@ pub use autonomy::{Autonomy, Command, Ending, Event, Fault, Motion, PauseReason,
 pub use calibration::{Calibration, CalibrationError, Correspondence, FitReport};
 pub use command::{CommandStage, Commanded, DeviceCommand, HoldCause, StageInput};
 pub use gate::{FrameInfo, Gate, HoldReason, TrackerGate};
+pub use perception::{Perceived, Perception};
 pub use safety::{
     FilterInput, FilterOutcome, Infeasible, OperatorBound, SafetyFilter, SafetyLimits,
 };

@@ -25,6 +25,8 @@ use vessel_tree::VesselTree;
 use vessel_tree::augment::{AugmentRanges, Augmentation};
 
 use crate::expert::{Expert, ExpertConfig, PrivilegedView};
+use control::Perception;
+
 use crate::observation::{BOUNDS_MARGIN, ImageBounds, OBSERVATION_LEN, ObservationBuilder};
 use crate::render::{self, Frame, Scene, View};
 use crate::reward::{
@@ -189,7 +191,12 @@ impl World {
         let bounds = ImageBounds::from_points(
             graph.nodes().iter().map(|n| carm.project(v3(&n.point_mm))),
             BOUNDS_MARGIN,
-        )?;
+        )
+        .map_err(|e| NavError::BadConfig {
+            field: "image bounds extent",
+            value: e.extent,
+            why: "the projected anatomy must span a positive finite box in both axes",
+        })?;
         Ok(Self {
             tree,
             graph,
@@ -307,6 +314,16 @@ impl Tracker {
     }
 }
 
+/// The C-arm as the perception's projection (a named type: the episode stores it).
+#[derive(Debug, Clone, Copy)]
+struct CArmProjection(CArm);
+
+impl tsm::Projection for CArmProjection {
+    fn project(&self, point: &Point3<f64>) -> [f64; 2] {
+        self.0.project(v3(point))
+    }
+}
+
 struct Episode {
     task: Task,
     seed: u64,
@@ -315,14 +332,14 @@ struct Episode {
     world: Arc<World>,
     sim: Simulator<TubeNetwork>,
     tracker: Tracker,
-    localiser: Localiser,
-    tsm: Tsm,
+    /// Localiser, TSM and observation builder: the control pipeline's perception, the same
+    /// code the robot loop runs.
+    perception: Perception<CArmProjection>,
     /// The HM plan's machine, used only to say which sub-task's part of the route the true tip
     /// is in (also in SA mode, whose own plan has one stage).
     regions: Tsm,
     stage_tasks: Vec<SubTask>,
     final_target: Target,
-    observation: ObservationBuilder,
     decision: Decision,
     steps: u32,
     initial_path_mm: f64,
@@ -669,7 +686,7 @@ impl NavEnv {
             .map_err(tree_err)?,
         };
         let regions = Tsm::new(world.graph.clone(), hm_plan, o.tsm).map_err(tree_err)?;
-        let mut tsm = Tsm::new(world.graph.clone(), plan, o.tsm).map_err(tree_err)?;
+        let tsm = Tsm::new(world.graph.clone(), plan, o.tsm).map_err(tree_err)?;
         let carm = o.carm;
         let projection = move |p: &Point3<f64>| carm.project(v3(p));
         let mut localiser =
@@ -688,15 +705,16 @@ impl NavEnv {
             rng: stream(2),
         };
         let tracked = tracker.observe(&sim.tracking_points());
-        let node = localiser.update(&tracked).node;
-        let decision = tsm.reset(node).map_err(tree_err)?;
-        let mut observation = ObservationBuilder::new(world.bounds);
-        let mut obs = [0.0; OBSERVATION_LEN];
-        observation.observe(
-            &tracked,
-            carm.project(v3(&decision.target.point_mm)),
-            &mut obs,
+        let mut perception = Perception::new(
+            localiser,
+            tsm,
+            ObservationBuilder::new(world.bounds),
+            CArmProjection(carm),
         );
+        let first = perception.start(&tracked).map_err(tree_err)?;
+        let node = first.localisation.node;
+        let decision = first.decision;
+        let obs = first.observation;
         let truth = follow_truth(
             &world.graph,
             start_node,
@@ -743,12 +761,10 @@ impl NavEnv {
             world,
             sim,
             tracker,
-            localiser,
-            tsm,
+            perception,
             regions,
             stage_tasks,
             final_target,
-            observation,
             decision,
             steps: 0,
             initial_path_mm: initial,
@@ -832,12 +848,13 @@ impl NavEnv {
             e.last_tracked
         };
         e.last_tracked = tracked;
-        let loc = e.localiser.update(&tracked);
         let tree_err = |source| NavError::Tree {
             anatomy: e.world.tree.name().to_owned(),
             source,
         };
-        let decision = e.tsm.decide(loc.node).map_err(tree_err)?;
+        let perceived = e.perception.step(&tracked, action).map_err(tree_err)?;
+        let loc = perceived.localisation;
+        let decision = perceived.decision;
         if decision.switch.is_some() {
             e.switches += 1;
         }
@@ -846,13 +863,7 @@ impl NavEnv {
         if agrees {
             e.agreeing_steps += 1;
         }
-        e.observation.record_action(action);
-        let mut obs = [0.0; OBSERVATION_LEN];
-        e.observation.observe(
-            &tracked,
-            o.carm.project(v3(&decision.target.point_mm)),
-            &mut obs,
-        );
+        let obs = perceived.observation;
         let end = episode_end(reached, failure, e.steps, o.limits);
         e.end = end;
         e.last_observation = obs;

@@ -3,8 +3,9 @@
 //! * [`catalogue`]: sub-tasks A1, A2R, A2L, A3R, A3L and the long tasks A1,2 / A2,3 / A1,2,3
 //!   (right and left) as data, 20 start and 20 target points per region, the fixed train/eval
 //!   split of target points.
-//! * [`observation`]: the study's 18-value observation from tracked 2-D points only (shared with
-//!   the robot loop).
+//! * [`observation`]: the study's 18-value observation from tracked 2-D points only (re-exported
+//!   from `control`, where the robot loop uses the same builder; each step's localise -> TSM ->
+//!   observation is `control::Perception`).
 //! * [`reward`]: reward, target test and episode end conditions.
 //! * [`stats`] and [`metrics`]: SR with Wilson interval, PT, PR, wall force, paired t-tests.
 //! * [`env`]: episodes on rod-sim (`NavEnv::reset` / `step`), the tracking model, domain
@@ -21,7 +22,8 @@ mod error;
 pub mod eval;
 pub mod expert;
 pub mod metrics;
-pub mod observation;
+/// The observation builder, shared with the robot loop (it lives in `control`).
+pub use control::observation;
 pub mod render;
 pub mod reward;
 pub mod stats;

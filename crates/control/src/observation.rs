@@ -1,8 +1,9 @@
 //! The study's observation, built from tracked 2-D points only.
 //!
 //! The same [`ObservationBuilder`] runs in simulation (fed by the simulator's projected tracking
-//! points) and in the robot loop (fed by the tracker's `TrackedTip`), so an agent sees the same
-//! numbers for the same image. It never reads simulator internals.
+//! points) and in the robot loop (fed by the tracker's points through the calibration), so an
+//! agent sees the same numbers for the same image. It never reads simulator internals. It lives
+//! in `control` because both the navigation environment and the robot loop build on it.
 //!
 //! Layout (18 `f32`, all in `[-1, 1]`):
 //!
@@ -19,13 +20,23 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::NavError;
-
 /// Length of an observation.
 pub const OBSERVATION_LEN: usize = 18;
 
 /// Fraction of the extent added on each side of the projected bounding box.
 pub const BOUNDS_MARGIN: f64 = 0.1;
+
+/// The projected anatomy spans no positive finite box along one image axis.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error(
+    "image bounds extent along axis {axis} is {extent}: the projected anatomy must span a positive finite box in both axes"
+)]
+pub struct BoundsError {
+    /// 0 for u, 1 for v.
+    pub axis: usize,
+    /// The extent found.
+    pub extent: f64,
+}
 
 /// The normalisation box in image coordinates.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -42,7 +53,7 @@ impl ImageBounds {
     pub fn from_points(
         points: impl IntoIterator<Item = [f64; 2]>,
         margin: f64,
-    ) -> Result<Self, NavError> {
+    ) -> Result<Self, BoundsError> {
         let mut low = [f64::INFINITY; 2];
         let mut high = [f64::NEG_INFINITY; 2];
         for p in points {
@@ -54,11 +65,7 @@ impl ImageBounds {
         for k in 0..2 {
             let extent = high[k] - low[k];
             if !(extent.is_finite() && extent > 0.0) {
-                return Err(NavError::BadConfig {
-                    field: "image bounds extent",
-                    value: extent,
-                    why: "the projected anatomy must span a positive finite box in both axes",
-                });
+                return Err(BoundsError { axis: k, extent });
             }
             low[k] -= margin * extent;
             high[k] += margin * extent;
