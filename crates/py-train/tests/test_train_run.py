@@ -30,12 +30,18 @@ def _state(trainer: AgentTrainer) -> dict[str, torch.Tensor]:
     ):
         for k, v in module.state_dict().items():
             out[f"{prefix}.{k}"] = v.clone()
+    if trainer.sac.actor_avg is not None:
+        for k, v in trainer.sac.actor_avg.state_dict().items():
+            out[f"actor_avg.{k}"] = v.clone()
     out["log_alpha"] = trainer.sac.log_alpha.detach().clone()
     return out
 
 
 def test_resume_from_a_checkpoint_continues_bit_for_bit(tmp_path: Path) -> None:
-    exp = tiny(demo={"episodes": 4, "batch_share": 0.5, "bc_weight": 0.5, "label_online": True})
+    exp = tiny(
+        demo={"episodes": 4, "batch_share": 0.5, "bc_weight": 0.5, "label_online": True},
+        sac={"actor_ema": 0.9},
+    )
     spec = exp.agents[0]
     straight = AgentTrainer(exp, spec, tmp_path / "straight", quiet=True)
     straight.train()
@@ -46,7 +52,7 @@ def test_resume_from_a_checkpoint_continues_bit_for_bit(tmp_path: Path) -> None:
     summary = second.train()
     assert summary["finished"] and second.progress.env_steps == straight.progress.env_steps
     a, b = _state(straight), _state(second)
-    assert a.keys() == b.keys()
+    assert a.keys() == b.keys() and any(k.startswith("actor_avg.") for k in a)
     for k in a:
         assert torch.equal(a[k], b[k]), k
     assert second.sac.updates == straight.sac.updates
@@ -119,6 +125,8 @@ def test_shipped_experiments_load_and_bad_files_name_the_key(tmp_path: Path) -> 
         "hm-marl-1-handover",
         "hm-marl-1-dagger",
         "hm-marl-1-dagger-bc",
+        "hm-marl-1-dagger-ema",
+        "hm-marl-1-handover-ema",
         "sa-rl-1",
         "a2r-scratch",
     ):
@@ -127,6 +135,7 @@ def test_shipped_experiments_load_and_bad_files_name_the_key(tmp_path: Path) -> 
     cases = {
         "[sac]\nlstm_hiden = 3\n": "unknown key 'lstm_hiden'",
         "[sac]\nwindow = 'x'\n": "window must be an integer",
+        "[sac]\nactor_ema = 1.0\n": "actor_ema in",
         "[run]\nschedule = 'fast'\n": "schedule",
         "[env]\nsubstep = 2\n": "substep",
         "[env]\nfriction = 'x'\n": "friction",

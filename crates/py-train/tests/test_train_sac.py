@@ -150,3 +150,29 @@ def test_q_weight_and_the_bc_only_phase_gate_the_actor_loss() -> None:
     assert actor_change(q_weight=0.0) == 0
     assert actor_change(actor_q_delay_updates=5) == 0
     assert actor_change(q_weight=0.1, q_normalise=True) > 0
+
+
+def test_actor_weight_average_follows_the_actor_and_is_what_is_exported() -> None:
+    cfg = SacConfig(
+        lstm_hidden=8, mlp=(16,), batch_windows=4, window=6, burn_in=2, actor_lr=3e-3,
+        actor_ema=0.75,
+    )  # fmt: skip
+    batch = _replay().sample(np.random.default_rng(1), 4, 6, 2)
+    torch.manual_seed(0)
+    sac = Sac(cfg)
+    assert sac.actor_avg is not None and sac.exported_actor() is sac.actor_avg
+    # The warm start keeps the average equal to the actor.
+    sac.pretrain(batch)
+    for a, p in zip(sac.actor_avg.parameters(), sac.actor.parameters(), strict=True):
+        assert torch.equal(a, p)
+    # A SAC update moves the average a quarter of the way to the new actor.
+    old = [p.detach().clone() for p in sac.actor_avg.parameters()]
+    sac.update(batch, 1.0)
+    moved = False
+    for a, o, p in zip(sac.actor_avg.parameters(), old, sac.actor.parameters(), strict=True):
+        assert torch.allclose(a, 0.75 * o + 0.25 * p.detach(), atol=1e-7)
+        moved |= not torch.equal(a, p)
+    assert moved
+    # Off by default: the trained actor itself is exported.
+    plain = Sac(SacConfig(lstm_hidden=8, mlp=(16,)))
+    assert plain.actor_avg is None and plain.exported_actor() is plain.actor

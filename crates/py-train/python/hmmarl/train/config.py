@@ -58,6 +58,11 @@ class SacConfig:
     #: Uniform-random steps before learning starts (eve_rl: 5e5; with demonstrations 0).
     heat_up_steps: int = 2_000
     grad_clip: float = 10.0
+    #: Exponential moving average of the actor's weights, ``avg = actor_ema * avg + (1 -
+    #: actor_ema) * actor`` after every SAC update (a copy of the actor during the warm start);
+    #: the average is what is evaluated and exported, the actor itself still acts and learns.
+    #: 0 = off (the exported actor is the trained one).
+    actor_ema: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -245,6 +250,7 @@ def _check(exp: Experiment) -> None:
     need(s.log_std_min <= s.log_std_init <= s.log_std_max, "[sac] log_std_init within the clamp")
     need(s.actor_q_delay_updates >= 0, "[sac] actor_q_delay_updates >= 0")
     need(s.q_weight >= 0, "[sac] q_weight >= 0")
+    need(0.0 <= s.actor_ema < 1.0, "[sac] actor_ema in [0, 1)")
     need(s.replay_episodes >= 1 and s.heat_up_steps >= 0, "[sac] replay_episodes, heat_up_steps")
     need(d.episodes >= 0 and d.noise >= 0, "[demo] episodes >= 0, noise >= 0")
     need(d.pretrain_updates >= 0, "[demo] pretrain_updates >= 0")

@@ -146,6 +146,26 @@ class Sac:
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
         self.updates = 0
+        # The weight average (cfg.actor_ema > 0): what is evaluated and exported.
+        self.actor_avg: Actor | None = None
+        if cfg.actor_ema > 0:
+            self.actor_avg = copy.deepcopy(self.actor)
+            for p in self.actor_avg.parameters():
+                p.requires_grad_(False)
+
+    def exported_actor(self) -> Actor:
+        """The actor to evaluate and export: the weight average when there is one."""
+        return self.actor if self.actor_avg is None else self.actor_avg
+
+    def _average(self, copy_only: bool) -> None:
+        if self.actor_avg is None:
+            return
+        with torch.no_grad():
+            for a, p in zip(self.actor_avg.parameters(), self.actor.parameters(), strict=True):
+                if copy_only:
+                    a.copy_(p)
+                else:
+                    a.mul_(self.cfg.actor_ema).add_(p, alpha=1.0 - self.cfg.actor_ema)
 
     def policy(
         self, obs: torch.Tensor, generator: torch.Generator | None = None
@@ -213,6 +233,7 @@ class Sac:
         total.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
         self.actor_opt.step()
+        self._average(copy_only=False)
         # The critic's parameters got gradients from the actor's loss too; clear them.
         self.critic_opt.zero_grad(set_to_none=True)
 
@@ -245,6 +266,7 @@ class Sac:
         loss.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.grad_clip)
         self.actor_opt.step()
+        self._average(copy_only=True)
         return float(loss.detach())
 
     def state_dict(self) -> dict[str, object]:
@@ -257,6 +279,7 @@ class Sac:
             "critic_opt": self.critic_opt.state_dict(),
             "alpha_opt": self.alpha_opt.state_dict(),
             "updates": self.updates,
+            **({} if self.actor_avg is None else {"actor_avg": self.actor_avg.state_dict()}),
         }
 
     def load_state_dict(self, state: dict[str, object]) -> None:
@@ -269,3 +292,5 @@ class Sac:
         self.critic_opt.load_state_dict(state["critic_opt"])  # type: ignore[arg-type]
         self.alpha_opt.load_state_dict(state["alpha_opt"])  # type: ignore[arg-type]
         self.updates = int(state["updates"])  # type: ignore[call-overload]
+        if self.actor_avg is not None:
+            self.actor_avg.load_state_dict(state["actor_avg"])  # type: ignore[arg-type]

@@ -269,7 +269,7 @@ class AgentTrainer:
 
     def export(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        actor = self.sac.actor.to("cpu")
+        actor = self.sac.exported_actor().to("cpu")
         export.save_actor(
             actor,
             path,
@@ -280,7 +280,7 @@ class AgentTrainer:
                 commit=git_commit(),
             ),
         )
-        self.sac.actor.to(self.sac.device)
+        self.sac.exported_actor().to(self.sac.device)
 
     def provenance(self, success: float) -> dict[str, Any]:
         out = {
