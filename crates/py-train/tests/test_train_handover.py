@@ -60,14 +60,23 @@ def _chain_of_policies(task: str, seed: int, reset: bool) -> tuple[int, np.ndarr
             return steps, obs
 
 
+# Episodes in which the shipped agents hand over back and forth (more switches than stages), so
+# the LSTM resets matter; which ones do depends on the shipped agents, so the test takes the
+# first that still does (A123L seed 35: 6 switches with the agents of 2026-12-20; A123R seed
+# 37: 11 with the first round's).
+BACK_AND_FORTH = [("A123L", 35), ("A123L", 36), ("A123R", 37), ("A23L", 36), ("A123R", 1)]
+
+
 def test_the_hand_made_chain_resets_the_lstm_where_the_evaluator_does() -> None:
     # The chain above and the Collector reset an agent's LSTM state on the TSM's
-    # reset_hidden_state; the Rust evaluator (tsm::AgentSet) is the reference. A123R seed 37
-    # switches agents 11 times (back and forth between A2R and A3R), so the resets matter.
-    task, seed = "A123R", 37
-    report = hmmarl.evaluate(SHIPPED, mode="hm", tasks=[task], episodes=1, seed=seed)
-    (ref,) = report["episodes"]
-    assert ref["switches"] > 2
+    # reset_hidden_state; the Rust evaluator (tsm::AgentSet) is the reference.
+    for task, seed in BACK_AND_FORTH:
+        report = hmmarl.evaluate(SHIPPED, mode="hm", tasks=[task], episodes=1, seed=seed)
+        (ref,) = report["episodes"]
+        if ref["switches"] > 2:
+            break
+    else:
+        raise AssertionError(f"none of {BACK_AND_FORTH} switches agents more than twice")
     steps, obs = _chain_of_policies(task, seed, reset=True)
     assert steps == ref["steps"]
     np.testing.assert_array_equal(obs, np.asarray(ref["final_observation"], np.float32))
