@@ -258,23 +258,32 @@ fn fiducial_csv(offset_last_mm: f64) -> String {
     csv
 }
 
-#[test]
-fn calibrate_fits_writes_a_loadable_file_and_refuses_bad_fiducials() {
-    let dir = tempfile::tempdir().unwrap();
-    let points = dir.path().join("fiducials.csv");
-    let out = dir.path().join("calibration.toml");
-    std::fs::write(&points, fiducial_csv(0.0)).unwrap();
-    let o = hmmarl()
+/// `hmmarl tracker calibrate POINTS --out OUT [extra...]`.
+fn calibrate(
+    points: &std::path::Path,
+    out: &std::path::Path,
+    extra: &[&str],
+) -> std::process::Output {
+    hmmarl()
         .args([
             "tracker",
             "calibrate",
             points.to_str().unwrap(),
             "--out",
             out.to_str().unwrap(),
-            "--json",
         ])
+        .args(extra)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+#[test]
+fn calibrate_fits_writes_a_loadable_file_and_refuses_bad_fiducials() {
+    let dir = tempfile::tempdir().unwrap();
+    let points = dir.path().join("fiducials.csv");
+    let out = dir.path().join("calibration.toml");
+    std::fs::write(&points, fiducial_csv(0.0)).unwrap();
+    let o = calibrate(&points, &out, &["--json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(report["correspondences"], 6);
@@ -291,16 +300,7 @@ fn calibrate_fits_writes_a_loadable_file_and_refuses_bad_fiducials() {
     // One fiducial 2 mm off: the residual exceeds the 1 mm default, nothing is written.
     let out2 = dir.path().join("bad.toml");
     std::fs::write(&points, fiducial_csv(2.0)).unwrap();
-    let o = hmmarl()
-        .args([
-            "tracker",
-            "calibrate",
-            points.to_str().unwrap(),
-            "--out",
-            out2.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let o = calibrate(&points, &out2, &[]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("exceeds --max-residual-mm"), "{err}");
@@ -312,16 +312,7 @@ fn calibrate_fits_writes_a_loadable_file_and_refuses_bad_fiducials() {
         "tracker_x,tracker_y,image_x_mm,image_y_mm\n1,2,3,4\n1,2,x,4\n",
     )
     .unwrap();
-    let o = hmmarl()
-        .args([
-            "tracker",
-            "calibrate",
-            points.to_str().unwrap(),
-            "--out",
-            out2.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
+    let o = calibrate(&points, &out2, &[]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("fiducials.csv:3: image_x_mm"), "{err}");
