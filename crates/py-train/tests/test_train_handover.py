@@ -14,7 +14,7 @@ from train_helpers import tiny
 import hmmarl
 from hmmarl.train import ConfigError, from_dict
 from hmmarl.train.collect import Collector, Handover
-from hmmarl.train.trainer import AgentTrainer
+from hmmarl.train.trainer import AgentTrainer, LocalCollectors, _wilson
 
 REPO = Path(__file__).resolve().parents[3]
 SHIPPED = REPO / "assets" / "policies" / "hm-marl-1"
@@ -131,6 +131,20 @@ def test_handover_keys_are_checked() -> None:
         "handover_max_steps must be": _exp(handover_max_steps=0),
         "handover must be a directory": _exp(handover=3),
         "handover needs mode = 'hm'": {**_exp(), "mode": "sa"},
+        "'A23R' does not end in A2R": _exp(handover_tasks=["A23R"]),
+        "handover_tasks must be an array": _exp(handover_tasks="A12R"),
+        "handover_tasks needs handover": {"agents": [{"task": "A3L", "handover_tasks": ["A23L"]}]},
+        "repeats a task": {
+            "agents": [
+                {"task": "A3L", "handover": str(SHIPPED), "handover_tasks": ["A23L", "A23L"]}
+            ]
+        },
+        "need \\[run\\] num_envs >= 2": {
+            "run": {"num_envs": 1},
+            "agents": [
+                {"task": "A3L", "handover": str(SHIPPED), "handover_tasks": ["A123L", "A23L"]}
+            ],
+        },
     }
     for message, data in bad.items():
         with pytest.raises(ConfigError, match=message):
@@ -163,3 +177,61 @@ def test_a_handover_run_evaluates_its_chain(tmp_path: Path) -> None:
     best = json.loads((tmp_path / "A2R" / "best" / "A2R.json").read_text())
     assert best["eval_task"] == "A12R"
     assert len(best["handover"]["A1"]["sha256"]) == 64
+
+
+def test_the_pooled_interval_is_the_evaluators() -> None:
+    report = hmmarl.evaluate(SHIPPED, mode="hm", tasks=["A12R"], episodes=3, seed=0)
+    (summary,) = report["summaries"]
+    sr = summary["success"]
+    low, high = _wilson(sr["successes"], sr["trials"])
+    assert low == pytest.approx(sr["low"], abs=1e-12)
+    assert high == pytest.approx(sr["high"], abs=1e-12)
+    assert _wilson(7, 10) != _wilson(8, 10)
+
+
+def test_an_a3_agent_trains_on_both_of_its_chains(tmp_path: Path) -> None:
+    # A3L takes over from A2L in the whole route (A123L) and in the route from the aorta
+    # (A23L): with both chains the environments, the hand-over demonstrations and the
+    # evaluation are split between them, and the checkpoint is chosen on the pooled success.
+    exp = tiny(
+        env={"anatomy": "patient-01", "max_steps": 400},
+        agents=[
+            {
+                "task": "A3L",
+                "handover": str(SHIPPED),
+                "handover_demos": 1.0,
+                "handover_tasks": ["A123L", "A23L"],
+            }
+        ],
+        demo={"episodes": 4, "pretrain_updates": 5, "bc_weight": 1.0},
+        eval={"every_steps": 10_000, "episodes": 2},
+        run={"total_steps": 64, "num_envs": 3, "checkpoint_every": 64},
+    )
+    trainer = AgentTrainer(exp, exp.agents[0], tmp_path / "A3L", quiet=True)
+    assert [c.task for c in trainer.chains] == ["A123L", "A23L"]
+    assert sorted(trainer.handover_files) == ["A1", "A2L"]
+    # The A23L chain starts at the A2 start states: only A2L drives before A3L.
+    assert sorted(trainer.chains[1].handover.policies) == [hmmarl.SUB_TASKS.index("A2L")]
+    pool = LocalCollectors(trainer)
+    assert [c.num_envs for c in pool.collectors] == [2, 1]
+    assert {c.task for c in pool.collectors[1].env.configs} == {"A23L"}
+    pool.close()
+    trainer.train()
+    assert len(trainer.demos) == 4
+    first = tmp_path / "A3L" / "eval" / f"{0:09d}"
+    assert sorted(p.name for p in first.glob("*.safetensors")) == [
+        "A1.safetensors",
+        "A2L.safetensors",
+        "A3L.safetensors",
+    ]
+    summaries = json.loads((first / "report.json").read_text())
+    assert [s["task"] for s in summaries] == ["A123L", "A23L"]
+    k = sum(s["success"]["successes"] for s in summaries)
+    row = trainer.progress.rows[0]
+    assert row["eval_success_pct"] == pytest.approx(100.0 * k / 4)
+    assert row["eval_success_low_pct"] == pytest.approx(round(100 * _wilson(k, 4)[0], 2))
+    best = json.loads((tmp_path / "A3L" / "best" / "A3L.json").read_text())
+    assert best["eval_task"] == ["A123L", "A23L"]
+    # The checkpoint keeps one state per collector and a resumed run needs as many.
+    state = trainer.load()
+    assert state is not None and len(state["collectors"]) == 2

@@ -127,6 +127,7 @@ def test_shipped_experiments_load_and_bad_files_name_the_key(tmp_path: Path) -> 
         "hm-marl-1-dagger-bc",
         "hm-marl-1-dagger-ema",
         "hm-marl-1-handover-ema",
+        "hm-marl-1-both",
         "sa-rl-1",
         "a2r-scratch",
     ):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -44,6 +45,13 @@ def main(argv: list[str] | None = None) -> int:
         metavar="MINUTES",
         help="stop at the first checkpoint after this many minutes (resume later with --resume)",
     )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        metavar="N",
+        help="the experiment's seed instead of the file's (a repeat of the same recipe; "
+        "recorded in the run's experiment.json, give it again with --resume)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     try:
@@ -51,6 +59,11 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"hmmarl-train: {err}", file=sys.stderr)
         return 2
+    if args.seed is not None:
+        if args.seed < 0:
+            print(f"hmmarl-train: --seed {args.seed}: expected an integer >= 0", file=sys.stderr)
+            return 2
+        exp = dataclasses.replace(exp, seed=args.seed)
     unknown = [a for a in args.agent if a not in [s.task for s in exp.agents]]
     if unknown:
         print(f"hmmarl-train: --agent {unknown}: not in {args.config}", file=sys.stderr)

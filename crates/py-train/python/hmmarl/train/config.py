@@ -139,12 +139,41 @@ class AgentSpec:
     #: With ``handover``: the step limit of the whole chained episode (the previous stages'
     #: steps included).
     handover_max_steps: int = 1500
+    #: With ``handover``: the chained long tasks whose last stage is this agent's (see
+    #: :data:`HANDOVER_CHAINS`); empty: the whole route's (:data:`HANDOVER_TASKS`). With several
+    #: the environments, the hand-over demonstrations and the evaluations are split evenly
+    #: among them, and a checkpoint is chosen on their mean success.
+    handover_tasks: tuple[str, ...] = ()
+
+    def chains(self) -> tuple[str, ...]:
+        """The hand-over chains of this agent (none without ``handover``)."""
+        if self.handover is None:
+            return ()
+        return self.handover_tasks or (HANDOVER_TASKS[self.task],)
 
 
 #: The long task (HM mode) whose last stage is the sub-task: its earlier stages hand over.
 HANDOVER_TASKS = {"A2R": "A12R", "A2L": "A12L", "A3R": "A123R", "A3L": "A123L"}
-#: The sub-task agents that drive the earlier stages of each hand-over task.
-HANDOVER_PREFIX = {"A2R": ("A1",), "A2L": ("A1",), "A3R": ("A1", "A2R"), "A3L": ("A1", "A2L")}
+#: Every long task (HM mode) whose last stage is the sub-task: an A3 agent takes over from A2
+#: both in the whole route (A123) and in the route from the aorta (A23), whose A2 stage starts
+#: at the A2 start states and so hands over in other states.
+HANDOVER_CHAINS = {
+    "A2R": ("A12R",),
+    "A2L": ("A12L",),
+    "A3R": ("A123R", "A23R"),
+    "A3L": ("A123L", "A23L"),
+}
+#: The sub-task agents that drive the earlier stages of each hand-over chain.
+CHAIN_PREFIX = {
+    "A12R": ("A1",),
+    "A12L": ("A1",),
+    "A123R": ("A1", "A2R"),
+    "A123L": ("A1", "A2L"),
+    "A23R": ("A2R",),
+    "A23L": ("A2L",),
+}
+#: The sub-task agents that drive the earlier stages of each agent's default chain.
+HANDOVER_PREFIX = {task: CHAIN_PREFIX[chain] for task, chain in HANDOVER_TASKS.items()}
 
 
 @dataclass(frozen=True)
@@ -169,12 +198,13 @@ class Experiment:
         except TypeError as err:
             raise ConfigError(f"{self.source}: [env] of {agent.task}: {err}") from None
 
-    def handover_config(self, agent: AgentSpec) -> EnvConfig:
-        """With ``agent.handover``: the chained long task whose last stage is ``agent``'s."""
+    def handover_config(self, agent: AgentSpec, chain: str | None = None) -> EnvConfig:
+        """With ``agent.handover``: the chained long task ``chain`` (default: the agent's
+        first chain) whose last stage is ``agent``'s."""
         options = {
             **self.env,
             **agent.env,
-            "task": HANDOVER_TASKS[agent.task],
+            "task": agent.chains()[0] if chain is None else chain,
             "mode": "hm",
             "max_steps": agent.handover_max_steps,
         }
@@ -267,6 +297,10 @@ def _check(exp: Experiment) -> None:
     for a in exp.agents:
         exp.env_config(a)  # raises on a bad [env]
         need(a.handover is None or exp.mode == "hm", f"{a.task}: handover needs mode = 'hm'")
+        need(
+            len(a.chains()) <= r.num_envs,
+            f"{a.task}: {len(a.chains())} handover_tasks need [run] num_envs >= {len(a.chains())}",
+        )
 
 
 def load(path: str | os.PathLike[str]) -> Experiment:
@@ -300,6 +334,7 @@ def from_dict(data: dict[str, Any], source: str = "<config>") -> Experiment:
             "handover",
             "handover_demos",
             "handover_max_steps",
+            "handover_tasks",
         }
         if extra:
             raise ConfigError(f"{source}: agents[{i}]: unknown keys {sorted(extra)}")
@@ -318,6 +353,20 @@ def from_dict(data: dict[str, Any], source: str = "<config>") -> Experiment:
         limit = a.get("handover_max_steps", 1500)
         if not isinstance(limit, int) or isinstance(limit, bool) or limit < 1:
             raise ConfigError(f"{source}: agents[{i}].handover_max_steps must be an integer >= 1")
+        chains = a.get("handover_tasks", [])
+        if not isinstance(chains, list) or not all(isinstance(c, str) for c in chains):
+            raise ConfigError(f"{source}: agents[{i}].handover_tasks must be an array of task names")
+        if chains and handover is None:
+            raise ConfigError(f"{source}: agents[{i}].handover_tasks needs handover = DIR")
+        allowed = HANDOVER_CHAINS.get(a["task"], ())
+        for c in chains:
+            if c not in allowed:
+                raise ConfigError(
+                    f"{source}: agents[{i}].handover_tasks: {c!r} does not end in {a['task']} "
+                    f"(its chains: {list(allowed)})"
+                )
+        if len(set(chains)) != len(chains):
+            raise ConfigError(f"{source}: agents[{i}].handover_tasks repeats a task: {chains}")
         steps = a.get("steps")
         if steps is not None and (not isinstance(steps, int) or steps < 1):
             raise ConfigError(f"{source}: agents[{i}].steps must be an integer >= 1")
@@ -332,6 +381,7 @@ def from_dict(data: dict[str, Any], source: str = "<config>") -> Experiment:
                 handover=handover,
                 handover_demos=float(share),
                 handover_max_steps=limit,
+                handover_tasks=tuple(chains),
             )
         )
     name = data.get("name", Path(source).stem)

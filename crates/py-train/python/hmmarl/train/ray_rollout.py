@@ -59,7 +59,7 @@ class RolloutWorker:
 
 class RayCollectors:
     def __init__(self, trainer: Any, address: str | None) -> None:
-        if trainer.handover is not None:
+        if trainer.handover_files:
             raise ValueError(
                 f"{trainer.task}: hand-over training (handover = ...) runs local collectors "
                 "only; drop --ray"

@@ -34,7 +34,7 @@ from tqdm import tqdm
 from .. import SUB_TASKS, export
 from ..evaluation import evaluate
 from .collect import Collector, Handover, Timing, demonstrations
-from .config import HANDOVER_PREFIX, HANDOVER_TASKS, AgentSpec, Experiment
+from .config import CHAIN_PREFIX, AgentSpec, Experiment
 from .replay import Batch, EpisodeReplay
 from .sac import Sac
 
@@ -72,6 +72,31 @@ def git_commit() -> str:
 def _seed(base: int, *parts: int) -> int:
     """A seed of its own for each purpose (ChaCha-free: numpy's SeedSequence)."""
     return int(np.random.SeedSequence([base, *parts]).generate_state(1, np.uint32)[0])
+
+
+def _split(n: int, parts: int) -> list[int]:
+    """``n`` environments shared by ``parts`` collectors as evenly as integers allow."""
+    return [n // parts + (1 if i < n % parts else 0) for i in range(parts)]
+
+
+def _wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The 95 % Wilson interval of ``k`` successes in ``n`` (the evaluator's interval, for
+    the pooled success of several chains)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass(frozen=True)
+class Chain:
+    """Where the rollouts of an agent run: its own sub-task, or one hand-over chain."""
+
+    task: str
+    config: Any
+    handover: Handover | None
 
 
 @dataclass
@@ -113,26 +138,29 @@ class AgentTrainer:
         self.task = spec.task
         self.total = exp.steps(spec)
         self.env_config = exp.env_config(spec)
-        self.handover: Handover | None = None
         self.handover_files: dict[str, Path] = {}
-        # The rollouts' environment: the sub-task's, or the chained long task (hand-over).
-        self.collect_config = self.env_config
+        # The rollouts' environments: the sub-task's, or the chained long tasks (hand-over).
+        self.chains = [Chain(self.task, self.env_config, None)]
         if spec.handover is not None:
             if exp.mode != "hm":
                 raise ValueError(f"{self.task}: handover needs mode = 'hm'")
-            for name in HANDOVER_PREFIX[self.task]:
-                path = Path(spec.handover) / f"{name}.safetensors"
-                if not path.is_file():
-                    raise FileNotFoundError(
-                        f"{self.task}: handover = {spec.handover!r} has no {name}.safetensors "
-                        f"(the agent of the stage before {self.task})"
-                    )
-                self.handover_files[name] = path
-            self.handover = Handover(
-                agent=SUB_TASKS.index(self.task),
-                policies={SUB_TASKS.index(n): str(p) for n, p in self.handover_files.items()},
-            )
-            self.collect_config = exp.handover_config(spec)
+            self.chains = []
+            for chain in spec.chains():
+                files = {}
+                for name in CHAIN_PREFIX[chain]:
+                    path = Path(spec.handover) / f"{name}.safetensors"
+                    if not path.is_file():
+                        raise FileNotFoundError(
+                            f"{self.task}: handover = {spec.handover!r} has no "
+                            f"{name}.safetensors (the agent of the stage before {self.task})"
+                        )
+                    files[name] = path
+                self.handover_files.update(files)
+                handover = Handover(
+                    agent=SUB_TASKS.index(self.task),
+                    policies={SUB_TASKS.index(n): str(p) for n, p in files.items()},
+                )
+                self.chains.append(Chain(chain, exp.handover_config(spec, chain), handover))
         self.quiet = quiet
         self.use_ray = use_ray
         self.ray_address = ray_address
@@ -301,7 +329,8 @@ class AgentTrainer:
                 name: {"path": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest()}
                 for name, p in self.handover_files.items()
             }
-            out["eval_task"] = HANDOVER_TASKS[self.task]
+            tasks = [c.task for c in self.chains]
+            out["eval_task"] = tasks[0] if len(tasks) == 1 else tasks
         return out
 
     def run_eval(self) -> dict[str, Any]:
@@ -316,7 +345,7 @@ class AgentTrainer:
         report = evaluate(
             folder,
             mode="hm" if self.handover_files else "sa",
-            tasks=[HANDOVER_TASKS[self.task] if self.handover_files else self.task],
+            tasks=[c.task for c in self.chains],
             anatomies=e.anatomies,
             episodes=e.episodes,
             seed=e.seed,
@@ -326,23 +355,40 @@ class AgentTrainer:
             drive_slip=any(g > 0 for g in self.env_config.drive_grip_n),
         )
         self.timing.evaluation += time.perf_counter() - t0
-        summary = report["summaries"][0]
-        success = float(summary["success_pct"]["mean"])
-        pt = summary["procedure_time_s"]
+        summaries = report["summaries"]
+        if len(summaries) == 1:
+            (summary,) = summaries
+            success = float(summary["success_pct"]["mean"])
+            low, high = summary["success"]["low"], summary["success"]["high"]
+            pt = summary["procedure_time_s"]
+            time_s = pt["mean"] if pt["n"] else float("nan")
+        else:
+            # Several chains: chosen on the pooled success of all their episodes.
+            k = sum(int(s["success"]["successes"]) for s in summaries)
+            n = sum(int(s["success"]["trials"]) for s in summaries)
+            success = 100.0 * k / n
+            low, high = _wilson(k, n)
+            times = [
+                (s["procedure_time_s"]["mean"], s["procedure_time_s"]["n"])
+                for s in summaries
+                if s["procedure_time_s"]["n"]
+            ]
+            weight = sum(w for _, w in times)
+            time_s = sum(t * w for t, w in times) / weight if weight else float("nan")
         row = {
             "env_steps": p.env_steps,
             "updates": self.sac.updates,
             "wall_s": round(p.wall_s, 1),
             "eval_success_pct": success,
-            "eval_success_low_pct": round(100 * summary["success"]["low"], 2),
-            "eval_success_high_pct": round(100 * summary["success"]["high"], 2),
-            "eval_procedure_time_s": pt["mean"] if pt["n"] else float("nan"),
+            "eval_success_low_pct": round(100 * low, 2),
+            "eval_success_high_pct": round(100 * high, 2),
+            "eval_procedure_time_s": time_s,
             "train_success_pct": float(np.mean(p.recent_success)) if p.recent_success else 0.0,
             "train_return": float(np.mean(p.recent_return)) if p.recent_return else 0.0,
         }
         p.rows.append(row)
         self._scalar("eval/success_pct", success)
-        (folder / "report.json").write_text(json.dumps(report["summaries"], indent=1))
+        (folder / "report.json").write_text(json.dumps(summaries, indent=1))
         if success > p.best_success:
             p.best_success, p.best_step = success, p.env_steps
             best = self.out / "best"
@@ -372,7 +418,7 @@ class AgentTrainer:
         if resumed is None and exp.demo.episodes > 0:
             t0 = time.perf_counter()
             n = exp.demo.episodes
-            handed = round(n * self.spec.handover_demos) if self.handover is not None else 0
+            handed = round(n * self.spec.handover_demos) if self.handover_files else 0
             if n - handed > 0:
                 for ep in demonstrations(
                     self.env_config,
@@ -383,15 +429,21 @@ class AgentTrainer:
                     exp.run.env_threads,
                 ):
                     self.demos.add(ep)
-            if handed > 0:
+            # The hand-over demonstrations, shared by the chains (the first chain keeps the
+            # seed a single-chain run had).
+            for i, (chain, count) in enumerate(
+                zip(self.chains, _split(handed, len(self.chains)), strict=True)
+            ):
+                if count == 0 or chain.handover is None:
+                    continue
                 for ep in demonstrations(
-                    self.collect_config,
-                    handed,
+                    chain.config,
+                    count,
                     exp.demo.noise,
-                    _seed(self.seed, 5),
+                    _seed(self.seed, 5) if i == 0 else _seed(self.seed, 5, i),
                     exp.run.num_envs,
                     exp.run.env_threads,
-                    handover=self.handover,
+                    handover=chain.handover,
                 ):
                     self.demos.add(ep)
             self.timing.demos += time.perf_counter() - t0
@@ -520,15 +572,22 @@ class LocalCollectors:
 
     def __init__(self, trainer: AgentTrainer) -> None:
         r = trainer.exp.run
-        self.collector = Collector(
-            trainer.collect_config,
-            r.num_envs,
-            trainer._collector_seed(0),
-            threads=r.env_threads,
-            labels=trainer.exp.demo.label_online,
-            handover=trainer.handover,
-            timing=trainer.timing,
-        )
+        # One collector per chain, the environments shared among them.
+        self.collectors = [
+            Collector(
+                chain.config,
+                n,
+                self._seed(trainer._collector_seed(0), i),
+                threads=r.env_threads,
+                labels=trainer.exp.demo.label_online,
+                handover=chain.handover,
+                timing=trainer.timing,
+            )
+            for i, (chain, n) in enumerate(
+                zip(trainer.chains, _split(r.num_envs, len(trainer.chains)), strict=True)
+            )
+        ]
+        self.num_envs = r.num_envs
         self.steps_per_round = max(1, math.ceil(64 / r.num_envs))
         self.async_ = r.schedule == "async"
         self._thread: threading.Thread | None = None
@@ -540,16 +599,34 @@ class LocalCollectors:
         self._acting = None
         self._lag_limit = 0
 
+    @staticmethod
+    def _seed(seed: int, i: int) -> int:
+        # The first collector keeps the seed of a single-chain run (same bits as before).
+        return seed if i == 0 else _seed(seed, 7919, i)
+
+    def _step(self, actor: Any, random: bool) -> list[Any]:
+        episodes: list[Any] = []
+        for c in self.collectors:
+            done, _ = c.step(actor, self.steps_per_round, random)
+            episodes.extend(done)
+        return episodes
+
     def collector_states(self) -> list[dict[str, Any]]:
-        return [self.collector.get_state()]
+        return [c.get_state() for c in self.collectors]
 
     def restore(self, states: list[dict[str, Any]], seed: int) -> None:
-        self.collector.restore(states[0], seed)
+        if len(states) != len(self.collectors):
+            raise ValueError(
+                f"the checkpoint holds {len(states)} collectors, the experiment "
+                f"{len(self.collectors)}"
+            )
+        for i, (c, st) in enumerate(zip(self.collectors, states, strict=True)):
+            c.restore(st, self._seed(seed, i))
 
     def collect(self, trainer: AgentTrainer, random: bool) -> tuple[list[Any], int]:
         if not self.async_:
-            episodes, _ = self.collector.step(trainer.sac.actor, self.steps_per_round, random)
-            return episodes, self.steps_per_round * self.collector.num_envs
+            episodes = self._step(trainer.sac.actor, random)
+            return episodes, self.steps_per_round * self.num_envs
         if self._thread is None:
             self._start(trainer)
         while True:
@@ -598,10 +675,10 @@ class LocalCollectors:
                     trainer.progress.env_steps < trainer.exp.sac.heat_up_steps
                     and len(trainer.demos) == 0
                 )
-                episodes, _ = self.collector.step(actor, self.steps_per_round, random)
-                self.produced += self.steps_per_round * self.collector.num_envs
+                episodes = self._step(actor, random)
+                self.produced += self.steps_per_round * self.num_envs
                 with self._lock:
-                    self._queue.append((episodes, self.steps_per_round * self.collector.num_envs))
+                    self._queue.append((episodes, self.steps_per_round * self.num_envs))
 
         self._thread = threading.Thread(target=run, name="collector", daemon=True)
         self._thread.start()
@@ -618,7 +695,7 @@ class LocalCollectors:
             while not self._paused.is_set():
                 time.sleep(0.002)
         # Episodes already queued stay queued (collect() counts their steps).
-        out = self.collector.cut(seed)
+        out = [e for i, c in enumerate(self.collectors) for e in c.cut(self._seed(seed, i))]
         if self._thread is not None:
             self._pause.clear()
         return out
