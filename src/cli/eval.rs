@@ -269,16 +269,8 @@ fn bench(task: &str, anatomy: &str, steps: u32, json: bool) -> anyhow::Result<()
     for seg in &segments {
         let mut sim = rod_sim::Simulator::new(lumen.clone(), devices.clone(), params);
         for a in seg {
-            let action = rod_sim::Action {
-                guidewire: rod_sim::DeviceAction {
-                    translation_mm_s: f64::from(a[0]) * params.max_translation_mm_s,
-                    rotation_deg_s: f64::from(a[1]) * params.max_rotation_deg_s,
-                },
-                catheter: rod_sim::DeviceAction {
-                    translation_mm_s: f64::from(a[2]) * params.max_translation_mm_s,
-                    rotation_deg_s: f64::from(a[3]) * params.max_rotation_deg_s,
-                },
-            };
+            // The same clamp and scale the environment applied to these actions.
+            let action = nav_env::simulator_action(&params, a).context("non-finite action")?;
             let t0 = Instant::now();
             sim.step(&action);
             sim_time += t0.elapsed().as_secs_f64();

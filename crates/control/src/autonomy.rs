@@ -65,6 +65,8 @@ pub enum Fault {
     BoardError,
     /// The safety filter could not solve a feasible problem (a programming error).
     Solver,
+    /// The task selection could not decide where the devices are (see `tick::TickError`).
+    Perception,
 }
 
 impl fmt::Display for Fault {
@@ -75,6 +77,7 @@ impl fmt::Display for Fault {
             Fault::BoardDisconnected => "board disconnected",
             Fault::BoardError => "board error",
             Fault::Solver => "safety solver",
+            Fault::Perception => "perception",
         })
     }
 }

@@ -109,6 +109,11 @@ impl CommandStage {
         })
     }
 
+    /// The action scaling.
+    pub fn scale(&self) -> &ActionScale {
+        &self.scale
+    }
+
     /// The command of the previous tick.
     pub fn previous(&self) -> [f64; ACTION_DIM] {
         self.previous

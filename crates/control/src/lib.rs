@@ -8,6 +8,7 @@
 
 #![warn(missing_docs)]
 
+pub mod agent;
 pub mod autonomy;
 pub mod calibration;
 pub mod command;
@@ -16,7 +17,9 @@ pub mod observation;
 pub mod perception;
 pub mod safety;
 pub mod scaling;
+pub mod tick;
 
+pub use agent::{AgentLoadError, PolicyAgent, Unused};
 pub use autonomy::{Autonomy, Command, Ending, Event, Fault, Motion, PauseReason, Rejected, State};
 pub use calibration::{Calibration, CalibrationError, Correspondence, FitReport};
 pub use command::{CommandStage, Commanded, DeviceCommand, HoldCause, StageInput};
@@ -26,3 +29,4 @@ pub use safety::{
     FilterInput, FilterOutcome, Infeasible, OperatorBound, SafetyFilter, SafetyLimits,
 };
 pub use scaling::{ACTION_DIM, ActionError, ActionScale};
+pub use tick::{Controller, Route, TickError, TickInput, TickOutput, TrackedFrame};

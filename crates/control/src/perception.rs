@@ -7,7 +7,7 @@
 //! produced the points (the same one the localiser projected the anatomy with).
 
 use nalgebra::Point3;
-use tsm::{Decision, Localisation, Localiser, Projection, Tsm, TsmError};
+use tsm::{Decision, Localisation, Localiser, NodeId, Plan, Projection, Tsm, TsmError};
 
 use crate::observation::{OBSERVATION_LEN, ObservationBuilder};
 
@@ -46,6 +46,17 @@ impl<P: Projection> Perception<P> {
             observation,
             projection,
         }
+    }
+
+    /// Readies the localiser for a new run from `start` (`None`: search the whole tree on the
+    /// first frame); [`Self::start`] then resets the TSM and the observation.
+    pub fn restart(&mut self, start: Option<NodeId>) -> Result<(), TsmError> {
+        self.localiser.reset(start)
+    }
+
+    /// The task's plan.
+    pub fn plan(&self) -> &Plan {
+        self.tsm.plan()
     }
 
     /// The first tick of a run: localises, resets the TSM at the localised node and builds the

@@ -92,6 +92,21 @@ impl ActionScale {
         Ok(out)
     }
 
+    /// Device speeds for a finite action with each component clamped to [-1, 1]: the training
+    /// environment's convention (an environment clips what its action space does not hold, as
+    /// Gymnasium's clipping wrappers do), used by `nav_env::NavEnv::step`. The robot path uses
+    /// [`ActionScale::to_speeds`], which faults instead. `None` when a component is not finite.
+    pub fn to_speeds_clamped(&self, action: &[f32; ACTION_DIM]) -> Option<[f64; ACTION_DIM]> {
+        if !action.iter().all(|x| x.is_finite()) {
+            return None;
+        }
+        let mut out = [0.0; ACTION_DIM];
+        for (i, (&a, o)) in action.iter().zip(&mut out).enumerate() {
+            *o = f64::from(a.clamp(-1.0, 1.0)) * self.full_scale[i];
+        }
+        Some(out)
+    }
+
     /// The action that commands `speeds` (the inverse of [`ActionScale::to_speeds`]), for
     /// recording filtered commands in the agents' units.
     pub fn to_action(&self, speeds: &[f64; ACTION_DIM]) -> [f64; ACTION_DIM] {

@@ -25,7 +25,7 @@ use vessel_tree::VesselTree;
 use vessel_tree::augment::{AugmentRanges, Augmentation};
 
 use crate::expert::{Expert, ExpertConfig, PrivilegedView};
-use control::Perception;
+use control::{ActionScale, Perception};
 
 use crate::observation::{BOUNDS_MARGIN, ImageBounds, OBSERVATION_LEN, ObservationBuilder};
 use crate::render::{self, Frame, Scene, View};
@@ -314,9 +314,28 @@ impl Tracker {
     }
 }
 
-/// The C-arm as the perception's projection (a named type: the episode stores it).
+/// The simulator's command for an agent's action: each component clamped to [-1, 1] and
+/// scaled by the simulator's full speeds (`control::ActionScale::simulator`, the one place
+/// actions become speeds); `None` when a component is not finite.
+pub fn simulator_action(params: &SimParams, action: &[f32; 4]) -> Option<Action> {
+    let scale = ActionScale::simulator(params.max_translation_mm_s, params.max_rotation_deg_s);
+    let v = scale.to_speeds_clamped(action)?;
+    Some(Action {
+        guidewire: DeviceAction {
+            translation_mm_s: v[0],
+            rotation_deg_s: v[1],
+        },
+        catheter: DeviceAction {
+            translation_mm_s: v[2],
+            rotation_deg_s: v[3],
+        },
+    })
+}
+
+/// The C-arm as the perception's projection (a named type: the episode stores it, and a
+/// robot-loop controller built on an episode's perception carries it).
 #[derive(Debug, Clone, Copy)]
-struct CArmProjection(CArm);
+pub struct CArmProjection(pub CArm);
 
 impl tsm::Projection for CArmProjection {
     fn project(&self, point: &Point3<f64>) -> [f64; 2] {
@@ -349,6 +368,8 @@ struct Episode {
     switches: u32,
     end: Option<EpisodeEnd>,
     last_tracked: [[f64; 2]; 3],
+    /// The node the devices started at (the localiser's search seed).
+    start_node: NodeId,
     /// The latest observation (the reset's, then each step's).
     last_observation: [f32; OBSERVATION_LEN],
     /// The latest step's info (at the reset: step 0, the start's localisation and decision).
@@ -479,6 +500,18 @@ impl NavEnv {
     /// The latest observation of the running episode (the reset's before the first step).
     pub fn observation(&self) -> Option<&[f32; OBSERVATION_LEN]> {
         self.episode.as_ref().map(|e| &e.last_observation)
+    }
+
+    /// The running episode's perception (localiser, TSM, observation builder) as it stands:
+    /// a clone, restarted, runs the same pipeline on the same frames (the robot loop's
+    /// `control::Controller` is tested against the environment this way).
+    pub fn perception(&self) -> Option<&Perception<CArmProjection>> {
+        self.episode.as_ref().map(|e| &e.perception)
+    }
+
+    /// The node the running episode's devices started at (where its localiser began).
+    pub fn start_node(&self) -> Option<NodeId> {
+        self.episode.as_ref().map(|e| e.start_node)
     }
 
     /// The latest step's info of the running episode; after a reset, the start's (step 0, path
@@ -774,6 +807,7 @@ impl NavEnv {
             switches: 0,
             end: None,
             last_tracked: tracked,
+            start_node,
             last_observation: obs,
             last_info: info,
             truth,
@@ -791,24 +825,11 @@ impl NavEnv {
             return Err(NavError::NoEpisode);
         }
         let mut failure = None;
-        let a = if action.iter().all(|x| x.is_finite()) {
-            action.map(|x| f64::from(x.clamp(-1.0, 1.0)))
-        } else {
+        let command = simulator_action(e.sim.params(), action).unwrap_or_else(|| {
             failure = Some(Failure::Agent);
-            [0.0; 4]
-        };
-        let p = e.sim.params();
-        let (vmax, wmax) = (p.max_translation_mm_s, p.max_rotation_deg_s);
-        let report = e.sim.step(&Action {
-            guidewire: DeviceAction {
-                translation_mm_s: a[0] * vmax,
-                rotation_deg_s: a[1] * wmax,
-            },
-            catheter: DeviceAction {
-                translation_mm_s: a[2] * vmax,
-                rotation_deg_s: a[3] * wmax,
-            },
+            simulator_action(e.sim.params(), &[0.0; 4]).expect("zeros are finite")
         });
+        let report = e.sim.step(&command);
         e.steps += 1;
         let points = e.sim.tracking_points();
         if !points.iter().all(|p| p.is_finite()) || !report.max_contact_force_n.is_finite() {
@@ -1043,20 +1064,12 @@ fn make_start_state(
     let mut expert = Expert::new(o.expert);
     let centre = graph.node(node).point_mm;
     let radius = graph.node(node).radius_mm;
-    let vmax = sim.params().max_translation_mm_s;
-    let wmax = sim.params().max_rotation_deg_s;
     for _ in 0..o.start_state_steps {
         let a = expert.act(&privileged(sim, graph, node));
-        sim.step(&Action {
-            guidewire: DeviceAction {
-                translation_mm_s: f64::from(a[0]) * vmax,
-                rotation_deg_s: f64::from(a[1]) * wmax,
-            },
-            catheter: DeviceAction {
-                translation_mm_s: f64::from(a[2]) * vmax,
-                rotation_deg_s: f64::from(a[3]) * wmax,
-            },
-        });
+        let Some(command) = simulator_action(sim.params(), &a) else {
+            break;
+        };
+        sim.step(&command);
         let tip = p3(sim.vessel_position(sim.tip_position(DeviceId::Guidewire)));
         if target_reached(&tip, &centre, radius) {
             let mut s = sim.snapshot();

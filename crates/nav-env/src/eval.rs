@@ -3,9 +3,10 @@
 
 use std::path::{Path, PathBuf};
 
+use control::{PolicyAgent, Unused};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
-use tsm::{Agent, AgentError, Hierarchy};
+use tsm::{Agent, Hierarchy};
 use vessel_tree::VesselTree;
 
 use crate::metrics::{self, TaskSummary};
@@ -130,7 +131,7 @@ pub enum EvalError {
         /// The file.
         path: PathBuf,
         /// Why.
-        source: policy_runtime::LoadError,
+        source: control::AgentLoadError,
     },
     /// A setting is out of range.
     #[error("{0}")]
@@ -249,29 +250,6 @@ impl Evaluation {
     }
 }
 
-/// A policy-runtime policy as a TSM agent.
-struct PolicyAgent {
-    name: String,
-    policy: policy_runtime::Policy,
-}
-
-impl Agent for PolicyAgent {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn reset(&mut self) {
-        self.policy.reset();
-    }
-    fn act(&mut self, observation: &[f32], action: &mut [f32; 4]) -> Result<(), AgentError> {
-        self.policy
-            .act(observation, action)
-            .map_err(|e| AgentError::Other {
-                agent: self.name.clone(),
-                message: e.to_string(),
-            })
-    }
-}
-
 /// The expert, or the agents of one task loaded from a directory.
 enum Driver {
     // Boxed: the expert's scan state makes it ten times the size of the agents' variant.
@@ -289,13 +267,11 @@ impl Driver {
             return Err(EvalError::Agents(agents.to_owned()));
         }
         let load = |name: &str| -> Result<Box<dyn Agent>, EvalError> {
-            let path = dir.join(format!("{name}.safetensors"));
-            let policy = policy_runtime::Policy::from_path(&path)
-                .map_err(|source| EvalError::Policy { path, source })?;
-            Ok(Box::new(PolicyAgent {
-                name: name.to_owned(),
-                policy,
-            }))
+            let agent = PolicyAgent::load(dir, name).map_err(|source| EvalError::Policy {
+                path: dir.join(format!("{name}.safetensors")),
+                source,
+            })?;
+            Ok(Box::new(agent))
         };
         let list: Vec<Box<dyn Agent>> = match mode {
             // Indexed by sub-task (the plan's agent index); only the task's stages are loaded,
@@ -321,21 +297,5 @@ impl Driver {
             Self::Agents(h) => Controller::Agents(h),
         };
         run_episode(env, task, seed, &mut c)
-    }
-}
-
-/// Placeholder for a sub-task agent the task does not use.
-struct Unused(&'static str);
-
-impl Agent for Unused {
-    fn name(&self) -> &str {
-        self.0
-    }
-    fn reset(&mut self) {}
-    fn act(&mut self, _: &[f32], _: &mut [f32; 4]) -> Result<(), AgentError> {
-        Err(AgentError::Other {
-            agent: self.0.to_owned(),
-            message: "this sub-task's agent was not loaded for this task".into(),
-        })
     }
 }

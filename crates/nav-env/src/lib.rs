@@ -29,7 +29,10 @@ pub mod reward;
 pub mod stats;
 
 pub use catalogue::{Catalogue, EpisodeSpec, RegionPoint, Split, SubTask, Task};
-pub use env::{EnvOptions, Mode, NavEnv, Randomisation, StepInfo, StepOutput, VecEnv};
+pub use env::{
+    CArmProjection, EnvOptions, Mode, NavEnv, Randomisation, StepInfo, StepOutput, VecEnv,
+    simulator_action,
+};
 pub use error::NavError;
 pub use expert::{Expert, ExpertConfig, PrivilegedView};
 pub use metrics::{EpisodeRecord, TaskComparison, TaskSummary};

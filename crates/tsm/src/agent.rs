@@ -95,6 +95,11 @@ impl<A: Agent> Hierarchy<A> {
         &mut self.agents
     }
 
+    /// The agents, taken back.
+    pub fn into_agents(self) -> Vec<A> {
+        self.agents
+    }
+
     /// Resets every agent (start of an episode).
     pub fn reset_all(&mut self) {
         for a in &mut self.agents {

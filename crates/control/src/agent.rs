@@ -1,0 +1,216 @@
+//! Trained policies as TSM agents, checked against the pipeline when they are loaded.
+//!
+//! The evaluator (`nav_env::eval`), the rehearsal and the robot loop load their agents here, so
+//! a policy that does not fit the pipeline (another observation, another action, actions
+//! outside `[-1, 1]`) is refused with its file and the mismatch named, before any episode runs
+//! or any device moves. A policy that fits can still misbehave at run time (a NaN): the command
+//! stage holds and faults on that.
+
+use std::path::{Path, PathBuf};
+
+use policy_runtime::{Policy, Squash};
+use tsm::{Agent, AgentError};
+
+use crate::observation::OBSERVATION_LEN;
+use crate::scaling::ACTION_DIM;
+
+/// Why a policy file cannot drive this pipeline.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentLoadError {
+    /// The file could not be read or is not a valid policy (the error names the file).
+    #[error(transparent)]
+    Load(#[from] policy_runtime::LoadError),
+    /// The policy was made for another pipeline.
+    #[error("policy file {} (agent {name}) does not fit the pipeline: {message}", path.display())]
+    Mismatch {
+        /// Agent name.
+        name: String,
+        /// The file.
+        path: PathBuf,
+        /// What does not fit.
+        message: String,
+    },
+}
+
+/// A policy-runtime policy as a TSM agent.
+#[derive(Debug)]
+pub struct PolicyAgent {
+    name: String,
+    policy: Policy,
+}
+
+impl PolicyAgent {
+    /// Loads `dir/NAME.safetensors` and checks it against the pipeline (see [`Self::new`]).
+    pub fn load(dir: &Path, name: &str) -> Result<Self, AgentLoadError> {
+        let path = dir.join(format!("{name}.safetensors"));
+        let policy = Policy::from_path(&path)?;
+        Self::new(name, policy).map_err(|message| AgentLoadError::Mismatch {
+            name: name.to_owned(),
+            path,
+            message,
+        })
+    }
+
+    /// Wraps `policy` as agent `name`, once its metadata fit the pipeline: an observation of
+    /// [`OBSERVATION_LEN`] values, an action of [`ACTION_DIM`], and every action component
+    /// confined to `[-1, 1]` (with the tanh squash, `|offset| + |scale| <= 1`; an unsquashed
+    /// mean has no bound and is refused).
+    pub fn new(name: &str, policy: Policy) -> Result<Self, String> {
+        let m = policy.metadata();
+        if m.obs_size != OBSERVATION_LEN {
+            return Err(format!(
+                "observation of {} values, the pipeline builds {OBSERVATION_LEN}",
+                m.obs_size
+            ));
+        }
+        if m.action_size != ACTION_DIM {
+            return Err(format!(
+                "action of {} values, the devices take {ACTION_DIM}",
+                m.action_size
+            ));
+        }
+        if m.action_squash != Squash::Tanh {
+            return Err(format!(
+                "action_squash = {:?}: actions must be bounded to [-1, 1] (tanh)",
+                m.action_squash.name()
+            ));
+        }
+        for (i, (s, o)) in m.action_scale.iter().zip(&m.action_offset).enumerate() {
+            // Computed as the runtime computes the extreme action, in f32.
+            let (hi, lo) = (*o + s.abs(), *o - s.abs());
+            if !(hi <= 1.0 && lo >= -1.0) {
+                return Err(format!(
+                    "action {i} spans [{lo}, {hi}] (action_scale {s}, action_offset {o}): \
+                     the pipeline's actions lie in [-1, 1]"
+                ));
+            }
+        }
+        Ok(Self {
+            name: name.to_owned(),
+            policy,
+        })
+    }
+
+    /// The policy.
+    pub fn policy(&self) -> &Policy {
+        &self.policy
+    }
+}
+
+impl Agent for PolicyAgent {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn reset(&mut self) {
+        self.policy.reset();
+    }
+    fn act(&mut self, observation: &[f32], action: &mut [f32; 4]) -> Result<(), AgentError> {
+        self.policy
+            .act(observation, action)
+            .map_err(|e| AgentError::Other {
+                agent: self.name.clone(),
+                message: e.to_string(),
+            })
+    }
+}
+
+/// Placeholder for a sub-task agent a task does not use (the plan indexes agents by sub-task);
+/// asked to act, it fails.
+#[derive(Debug, Clone, Copy)]
+pub struct Unused(pub &'static str);
+
+impl Agent for Unused {
+    fn name(&self) -> &str {
+        self.0
+    }
+    fn reset(&mut self) {}
+    fn act(&mut self, _: &[f32], _: &mut [f32; 4]) -> Result<(), AgentError> {
+        Err(AgentError::Other {
+            agent: self.0.to_owned(),
+            message: "this sub-task's agent was not loaded for this task".into(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use policy_runtime::{PolicyMetadata, TensorData};
+
+    const SHIPPED: &str = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/policies/hm-marl-1"
+    );
+
+    /// A small valid policy (LSTM 2, MLP 3) of the given sizes, its metadata edited by `edit`.
+    fn policy(obs: usize, act: usize, edit: impl Fn(&mut PolicyMetadata)) -> Policy {
+        let mut m = PolicyMetadata {
+            obs_size: obs,
+            action_size: act,
+            lstm_hidden_size: 2,
+            mlp_layers: vec![3],
+            activation: policy_runtime::Activation::Tanh,
+            action_squash: Squash::Tanh,
+            action_scale: vec![1.0; act],
+            action_offset: vec![0.0; act],
+            obs_normalization: policy_runtime::ObsNormalization::None,
+            provenance: policy_runtime::Provenance {
+                task: "A1".into(),
+                anatomies: vec!["patient-01".into()],
+                exploration_steps: 0,
+                commit: "test".into(),
+            },
+        };
+        edit(&mut m);
+        let t = |name: &str, shape: &[usize]| TensorData {
+            name: name.into(),
+            shape: shape.to_vec(),
+            values: vec![0.01; shape.iter().product()],
+        };
+        let tensors = vec![
+            t("lstm.weight_ih_l0", &[8, obs]),
+            t("lstm.weight_hh_l0", &[8, 2]),
+            t("lstm.bias_ih_l0", &[8]),
+            t("lstm.bias_hh_l0", &[8]),
+            t("mlp.0.weight", &[3, m.features_size()]),
+            t("mlp.0.bias", &[3]),
+            t("mean.weight", &[act, 3]),
+            t("mean.bias", &[act]),
+            t("log_std.weight", &[act, 3]),
+            t("log_std.bias", &[act]),
+        ];
+        Policy::from_bytes(&policy_runtime::encode(&m.to_map(), &tensors)).unwrap()
+    }
+
+    #[test]
+    fn the_shipped_agents_fit_the_pipeline() {
+        for name in ["A1", "A2R", "A2L", "A3R", "A3L"] {
+            let a = PolicyAgent::load(Path::new(SHIPPED), name).unwrap();
+            assert_eq!(a.name(), name);
+        }
+    }
+
+    #[test]
+    fn policies_of_another_pipeline_are_refused_naming_the_mismatch() {
+        let fits = PolicyAgent::new("A1", policy(18, 4, |_| {}));
+        assert!(fits.is_ok());
+        let err = PolicyAgent::new("A1", policy(17, 4, |_| {})).unwrap_err();
+        assert!(err.contains("observation of 17 values"), "{err}");
+        let err = PolicyAgent::new("A1", policy(18, 3, |_| {})).unwrap_err();
+        assert!(err.contains("action of 3 values"), "{err}");
+        let err = PolicyAgent::new("A1", policy(18, 4, |m| m.action_offset[2] = 0.5)).unwrap_err();
+        assert!(err.contains("action 2 spans [-0.5, 1.5]"), "{err}");
+        let err = PolicyAgent::new("A1", policy(18, 4, |m| m.action_scale[1] = -1.25)).unwrap_err();
+        assert!(err.contains("action 1 spans"), "{err}");
+        let none = policy(18, 4, |m| m.action_squash = Squash::None);
+        assert!(PolicyAgent::new("A1", none).unwrap_err().contains("tanh"));
+    }
+
+    #[test]
+    fn a_missing_file_names_the_agent_and_the_path() {
+        let err = PolicyAgent::load(Path::new(SHIPPED), "A9").unwrap_err();
+        assert!(err.to_string().contains("A9.safetensors"), "{err}");
+        let mut u = Unused("A2L");
+        assert!(u.act(&[0.0; 18], &mut [0.0; 4]).is_err());
+    }
+}
