@@ -11,8 +11,9 @@ mod cli;
 #[derive(Debug, Parser)]
 #[command(name = "hmmarl", version, about, long_about = None)]
 struct Cli {
+    /// Default (no subcommand): `rehearse`, one real-time rehearsal of A12L on the phantom.
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -29,6 +30,7 @@ enum Command {
     Tracker(cli::tracker::Args),
     /// Evaluation of agents (HM-MARL or single agent) on the study's tasks; statistics.
     Eval(cli::eval::Args),
+    Rehearse(cli::rehearse::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -40,14 +42,21 @@ fn main() -> std::process::ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    let result = match cli.command {
+    let Some(command) = cli.command else {
+        return finish(cli::rehearse::run(cli::rehearse::defaults()));
+    };
+    finish(match command {
         Command::Vessel(args) => cli::vessel::run(args),
         Command::Sim(args) => cli::sim::run(args),
         Command::Policy(args) => cli::policy::run(args),
         Command::Robot(args) => cli::robot::run(args),
         Command::Tracker(args) => cli::tracker::run(args),
         Command::Eval(args) => cli::eval::run(args),
-    };
+        Command::Rehearse(args) => cli::rehearse::run(args),
+    })
+}
+
+fn finish(result: anyhow::Result<()>) -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(err) => {

@@ -195,7 +195,7 @@ fn evaluate(args: RunArgs) -> anyhow::Result<()> {
 
 /// Loads an anatomy: a JSON file path, `assets/vessels/<name>.json`, or a generator preset
 /// (`VesselTree::resolve`; the shipped files are the presets, so both give the same tree).
-fn load_anatomy(spec: &str) -> anyhow::Result<VesselTree> {
+pub(crate) fn load_anatomy(spec: &str) -> anyhow::Result<VesselTree> {
     let asset = Path::new("assets/vessels").join(format!("{spec}.json"));
     if !spec.ends_with(".json") && !Path::new(spec).is_file() && asset.is_file() {
         return VesselTree::load(&asset).with_context(|| format!("loading {}", asset.display()));

@@ -85,8 +85,10 @@ pub struct CommandStage {
     previous: [f64; ACTION_DIM],
 }
 
-/// Distance above the lower soft limit at which a translation counts as retracted, mm.
-const RETRACTED_MM: f64 = 1e-6;
+/// Distance above the lower soft limit at which a translation counts as retracted, mm. Above
+/// the G-code driver's margin (it keeps 2 microsteps, 1.25 um on the study robot, inside the
+/// soft limits, so a carriage never lands exactly on one): a retraction on the robot must end.
+const RETRACTED_MM: f64 = 0.05;
 
 impl CommandStage {
     /// A stage scaling actions by `scale`, filtering with `filter`, retracting at

@@ -54,6 +54,11 @@ impl<P: Projection> Perception<P> {
         self.localiser.reset(start)
     }
 
+    /// The tree graph the localiser and the TSM work on.
+    pub fn graph(&self) -> &std::sync::Arc<tsm::TreeGraph> {
+        self.localiser.graph()
+    }
+
     /// The task's plan.
     pub fn plan(&self) -> &Plan {
         self.tsm.plan()

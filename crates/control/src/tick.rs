@@ -24,9 +24,12 @@
 //! - The TSM failing to decide faults the run ([`Fault::Perception`]); an agent that cannot act
 //!   faults it ([`Fault::BadAction`], quick stop at once); a NaN or out-of-range action goes to
 //!   the command stage, which holds that tick and faults.
-//! - The target counts as reached when the last stage is active and the calibrated tip lies
-//!   within the target's radius of the final target's projection (what the image can tell;
-//!   the rehearsal's judge scores success on the 3-D truth).
+//! - The target counts as reached when the last stage is active, the localised tip is on the
+//!   route at or past the target's node, and the calibrated tip lies within the target's
+//!   radius of the final target's projection. The image alone is not enough: a tip out of the
+//!   image plane can project inside the target's circle while still millimetres short of the
+//!   sphere (seen in rehearsals: the loop stopped 3 mm short); the rehearsal's judge scores
+//!   success on the 3-D truth.
 //! - The previous action in the observation is the agent's own action of the previous tick
 //!   when the devices ran on it (filtered or not), as in training (stEVE's last action is the
 //!   action given to the environment, before the environment's own limits), so the controller
@@ -292,11 +295,13 @@ impl<P: Projection, A: Agent> Controller<P, A> {
             Err(e) => return Acted::Failed(None, TickError::Perception(e)),
         };
         let last = route.perception.plan().stages().len() - 1;
-        if perceived.decision.stage == last {
-            let target = &perceived.decision.target;
+        let d = &perceived.decision;
+        if d.stage == last && d.off_route_mm == 0.0 {
+            let target = &d.target;
             let centre = route.perception.project(&target.point_mm);
-            let d = (points[0][0] - centre[0]).hypot(points[0][1] - centre[1]);
-            if d <= target.radius_mm {
+            let in_image = (points[0][0] - centre[0]).hypot(points[0][1] - centre[1]);
+            let depth = route.perception.graph().depth_mm(target.node);
+            if in_image <= target.radius_mm && d.progress_mm >= depth {
                 return Acted::Reached(perceived);
             }
         }

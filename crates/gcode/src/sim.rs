@@ -344,6 +344,11 @@ impl SimMarlin {
         }
     }
 
+    /// Replaces the faults to inject from now on (a rehearsal breaks the board mid-run).
+    pub fn set_faults(&mut self, faults: Faults) {
+        self.cfg.faults = faults;
+    }
+
     /// The configuration.
     pub fn config(&self) -> &SimConfig {
         &self.cfg

@@ -133,12 +133,14 @@ fn fed_the_environments_frames_the_controller_acts_as_the_environment_does() {
         for k in 0.. {
             let out = tick(&mut c, &env, k);
             if out.state == State::Done(Ending::Reached) {
-                // The image says the tip is at the target: the environment's 3-D judge agrees
-                // within a step or two (the tip is inside the target sphere's projection).
+                // The controller stopped the devices before the 3-D judge saw success: the
+                // tip must be at the target sphere's edge (within its radius along the path).
+                let info = env.info().unwrap();
+                let radius = env.final_target().unwrap().radius_mm;
                 assert!(
-                    env.info().unwrap().success || env.info().unwrap().remaining_path_mm < 15.0,
-                    "{task}: reached in the image {} mm of path away",
-                    env.info().unwrap().remaining_path_mm
+                    info.remaining_path_mm <= radius + 1.0,
+                    "{task}: reached by the controller {} mm of path away",
+                    info.remaining_path_mm
                 );
                 break;
             }
@@ -175,10 +177,14 @@ fn fed_the_environments_frames_the_controller_acts_as_the_environment_does() {
                     step.info.success,
                     "{task} seed {seed}: the shipped agents solve it"
                 );
-                // One more frame: the controller sees the tip at the target.
+                // One more frame: the controller either sees the tip at the target and stops, or
+                // (the judge counts the sphere's near edge, the controller the node) drives on.
                 let out = tick(&mut c, &env, k + 1);
-                assert_eq!(out.state, State::Done(Ending::Reached), "{task}");
-                assert_eq!(out.command.speeds, [0.0; 4]);
+                if out.state == State::Done(Ending::Reached) {
+                    assert_eq!(out.command.speeds, [0.0; 4]);
+                } else {
+                    assert_eq!(out.state, State::Running(0), "{task}");
+                }
                 break;
             }
             assert!(k < 1500, "{task}: no end");

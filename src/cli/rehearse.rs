@@ -1,0 +1,743 @@
+//! `hmmarl rehearse`: hardware-in-the-loop rehearsal of the navigation loop on a virtual bench.
+//!
+//! The bench: the anatomy (the phantom by default) in rod-sim as the patient, whose devices
+//! move only as the simulated Marlin firmware (`gcode::SimMarlin`, on its own thread behind an
+//! in-memory serial port) executes the G-code the loop sends; a virtual camera that projects the
+//! simulated tracking points to tracker pixels through a calibration, with noise and dropped
+//! frames. The loop: `control::Controller` (calibration, tracker gate, localiser, TSM,
+//! observation, agent, safety filter, autonomy) and `gcode::Driver`, the code a robot run
+//! uses. The judge reads the 3-D truth (the environment's episode record); the controller
+//! never sees it.
+//!
+//! Each period (1/7.5 s, or `1/7.5 / speed` of wall time): the patient's devices follow the
+//! firmware's stepper positions; the camera takes a frame; the controller ticks; the command
+//! goes to the driver (`G1`, or `M410` on a quick stop).
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use control::{
+    ActionScale, Autonomy, Calibration, Command, CommandStage, Commanded, Controller, Event, Fault,
+    HoldCause, PolicyAgent, Route, SafetyFilter, SafetyLimits, State, TickInput, TrackedFrame,
+    TrackerGate, Unused,
+};
+use gcode::transport::spawn_memory_sim;
+use gcode::{Axis, Driver, DriverConfig, DriverError, RobotModel, SimConfig, StepCommand};
+use nalgebra::Matrix3;
+use nav_env::{EnvOptions, EpisodeRecord, Mode, NavEnv, SubTask, Task, metrics};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rod_sim::DeviceId;
+use tsm::{Agent, Hierarchy};
+
+const MS: u64 = 1_000_000;
+/// The study's tracker frame rate.
+const FRAME_HZ: f64 = 7.5;
+
+/// Arguments of `hmmarl rehearse`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Task (a long task such as A12L, or a sub-task). The default is A12L, not the issue's
+    /// A12R: the shipped agents, trained on patient-01, solve A12L on the phantom and not A12R.
+    #[arg(long, default_value = "A12L")]
+    pub task: String,
+    /// Directory of exported policies (`<SUBTASK>.safetensors` for `--mode hm`); the default,
+    /// when it is not on disk, is the copy built into the binary.
+    #[arg(long, default_value = DEFAULT_AGENTS)]
+    pub agents: PathBuf,
+    /// How agents are organised: hm (one per sub-task, chained by the TSM) or sa.
+    #[arg(long, default_value = "hm")]
+    pub mode: String,
+    /// Anatomy of the bench (preset name or JSON file).
+    #[arg(long, default_value = "phantom")]
+    pub anatomy: String,
+    /// Episodes (seeds `seed`, `seed + 1`, ...); more than one prints `hmmarl eval`'s table.
+    #[arg(long, default_value_t = 1)]
+    pub episodes: u32,
+    /// Seed of the first episode (the bench's start state and the camera's noise).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Step limit per episode (control periods).
+    #[arg(long, default_value_t = 1500)]
+    pub max_steps: u32,
+    /// Clock speed: 1 = real time; the firmware runs at the same speed.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Accelerated clock (20 times real time; overrides --speed).
+    #[arg(long)]
+    pub fast: bool,
+    /// Robot model file (default: the built-in study robot).
+    #[arg(long)]
+    pub robot: Option<PathBuf>,
+    /// Camera noise on each tracked point, px (standard deviation).
+    #[arg(long, default_value_t = 0.3)]
+    pub noise_px: f64,
+    /// Probability that the camera drops a frame.
+    #[arg(long, default_value_t = 0.0)]
+    pub drop: f64,
+    /// Probability that a G-code line reaches the board with a corrupted byte (the driver
+    /// must re-send it: no command lost or doubled).
+    #[arg(long, default_value_t = 0.0)]
+    pub corrupt: f64,
+    /// Inject a fault at a control period: `KIND@STEP`, repeatable. Kinds: `camera-stall`
+    /// (no frames for 5 periods), `camera-restart` (the tracker restarts: sequence from 1),
+    /// `camera-invalid` (one invalid frame), `nan` (the agent's action is NaN), `board-silent`
+    /// (the board stops answering and freezes), `board-disconnect` (the serial link drops),
+    /// `pause`, `resume`, `abort`, `retract` (operator commands).
+    #[arg(long = "fault", value_parser = parse_fault)]
+    pub faults: Vec<(FaultKind, u64)>,
+    /// No live status line.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Also write the judge's JSON report (the format of `hmmarl eval --json`) to this file.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// A fault the rehearsal injects.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultKind {
+    /// No frames for 5 periods.
+    CameraStall,
+    /// The tracker restarts (its sequence starts again).
+    CameraRestart,
+    /// One frame without valid points.
+    CameraInvalid,
+    /// The agent's action is NaN.
+    Nan,
+    /// The board stops answering (and stops reading).
+    BoardSilent,
+    /// The serial link drops.
+    BoardDisconnect,
+    /// An operator command.
+    Operator(Command),
+}
+
+fn parse_fault(s: &str) -> Result<(FaultKind, u64), String> {
+    let (kind, step) = s
+        .split_once('@')
+        .ok_or_else(|| format!("{s:?}: expected KIND@STEP, e.g. nan@40"))?;
+    let step: u64 = step
+        .parse()
+        .map_err(|_| format!("{s:?}: the step {step:?} is not a non-negative integer"))?;
+    let kind = match kind {
+        "camera-stall" => FaultKind::CameraStall,
+        "camera-restart" => FaultKind::CameraRestart,
+        "camera-invalid" => FaultKind::CameraInvalid,
+        "nan" => FaultKind::Nan,
+        "board-silent" => FaultKind::BoardSilent,
+        "board-disconnect" => FaultKind::BoardDisconnect,
+        "pause" => FaultKind::Operator(Command::Pause),
+        "resume" => FaultKind::Operator(Command::Resume),
+        "abort" => FaultKind::Operator(Command::Abort),
+        "retract" => FaultKind::Operator(Command::Retract),
+        k => {
+            return Err(format!(
+                "{s:?}: unknown fault {k:?} (camera-stall, camera-restart, camera-invalid, nan, \
+                 board-silent, board-disconnect, pause, resume, abort, retract)"
+            ));
+        }
+    };
+    Ok((kind, step))
+}
+
+/// An agent whose action turns NaN at the ticks in `at` (fault injection).
+struct Faulty {
+    inner: Box<dyn Agent>,
+    nan: std::rc::Rc<std::cell::Cell<bool>>,
+}
+
+impl Agent for Faulty {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+    fn act(&mut self, obs: &[f32], action: &mut [f32; 4]) -> Result<(), tsm::AgentError> {
+        self.inner.act(obs, action)?;
+        if self.nan.get() {
+            action[0] = f32::NAN;
+        }
+        Ok(())
+    }
+}
+
+/// The virtual camera's calibration: image mm -> tracker px, 3.2 px/mm, y down, the isocentre
+/// at the centre of a 1280 x 1024 frame (the controller is given its inverse).
+fn camera_homography() -> Matrix3<f64> {
+    Matrix3::new(3.2, 0.0, 640.0, 0.0, -3.2, 512.0, 0.0, 0.0, 1.0)
+}
+
+/// How one rehearsal episode ended, beside the judge's record.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// The judge's record (3-D truth: success, path, forces).
+    pub record: EpisodeRecord,
+    /// The controller's final state.
+    pub state: State,
+    /// Control periods run.
+    pub ticks: u32,
+    /// Ticks per hold cause (tracker, no action, infeasible, autonomy, bad action).
+    pub holds: [u32; 5],
+    /// Ticks the driver refused (queue full).
+    pub queue_full: u32,
+    /// Controller tick latency, us: p50, p99, max.
+    pub tick_us: [f64; 3],
+    /// Wall time of the episode, s.
+    pub wall_s: f64,
+    /// The period at which the controller left `Running` (fault, end, operator), if it did.
+    pub left_running_at: Option<u64>,
+    /// The period at which M410 was sent, if it was.
+    pub quick_stop_at: Option<u64>,
+    /// How far any translation axis of the firmware moved from the quick stop to the end, mm
+    /// (0 when nothing was queued any more).
+    pub moved_after_stop_mm: f64,
+    /// G-code lines the host queued (journal) and the board executed, after the handshake.
+    pub lines_sent: usize,
+    /// Numbered lines the board executed (each once: Marlin accepts only the next number).
+    pub lines_executed: usize,
+    /// The driver's failure, if the link failed.
+    pub link_failure: Option<String>,
+    /// Lines the board corrupted on purpose (`--corrupt`) and lines it rejected (bad checksum
+    /// or line number: each one re-sent by the driver).
+    pub board_corrupted_rejected: [u64; 2],
+}
+
+/// Runs `hmmarl rehearse`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let speed = if args.fast { 20.0 } else { args.speed };
+    if !(speed.is_finite() && speed > 0.0 && speed <= 100.0) {
+        bail!("--speed {speed}: expected a number in (0, 100]");
+    }
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    if !(0.0..1.0).contains(&args.drop) {
+        bail!("--drop {}: expected a probability in [0, 1)", args.drop);
+    }
+    if !(args.noise_px.is_finite() && args.noise_px >= 0.0) {
+        bail!("--noise-px {}: expected a number >= 0", args.noise_px);
+    }
+    let task: Task = args.task.parse()?;
+    let mode = match args.mode.as_str() {
+        "hm" => Mode::Hm,
+        "sa" => Mode::Sa,
+        m => bail!("--mode {m}: expected hm or sa"),
+    };
+    let robot = match &args.robot {
+        Some(p) => RobotModel::load(p)?,
+        None => RobotModel::study_robot(),
+    };
+    let tree = super::eval::load_anatomy(&args.anatomy)?;
+    let mut options = EnvOptions::evaluation();
+    options.mode = mode;
+    options.limits.max_steps = args.max_steps;
+    let mut env = NavEnv::new(tree, options).context("building the bench's patient")?;
+    let mut outcomes = Vec::new();
+    for i in 0..args.episodes {
+        let seed = args.seed + u64::from(i);
+        let o = episode(&args, &mut env, &robot, task, seed, speed)
+            .with_context(|| format!("rehearsal of {task} on {} seed {seed}", args.anatomy))?;
+        let r = &o.record;
+        println!(
+            "{} seed {seed}: {} (judge, 3-D truth) after {} control periods ({:.1} s wall), controller {:?}, remaining {:.0} mm; holds: tracker {}, no action {}, infeasible {}, autonomy {}; queue full {}; tick p50 {:.0} us p99 {:.0} us max {:.0} us",
+            task.name(),
+            if r.success() { "success" } else { "no success" },
+            o.ticks,
+            o.wall_s,
+            o.state,
+            r.remaining_path_mm,
+            o.holds[0],
+            o.holds[1],
+            o.holds[2],
+            o.holds[3],
+            o.queue_full,
+            o.tick_us[0],
+            o.tick_us[1],
+            o.tick_us[2],
+        );
+        if let Some(k) = o.quick_stop_at {
+            println!(
+                "  safe state: left running at period {}, quick stop (M410) at period {k}, translations moved {:.3} mm after it{}",
+                o.left_running_at.map_or("-".to_owned(), |k| k.to_string()),
+                o.moved_after_stop_mm,
+                o.link_failure
+                    .as_deref()
+                    .map_or(String::new(), |f| format!("; link: {f}")),
+            );
+        }
+        println!(
+            "  G-code: {} G1 lines sent, {} executed by the board, in order",
+            o.lines_sent, o.lines_executed
+        );
+        outcomes.push(o);
+    }
+    let records: Vec<EpisodeRecord> = outcomes.iter().map(|o| o.record.clone()).collect();
+    if let Some(path) = &args.out {
+        let episodes: Vec<serde_json::Value> = outcomes
+            .iter()
+            .map(|o| {
+                serde_json::json!({
+                    "record": o.record,
+                    "state": format!("{:?}", o.state),
+                    "ticks": o.ticks,
+                    "holds": {
+                        "tracker": o.holds[0],
+                        "no_action": o.holds[1],
+                        "infeasible": o.holds[2],
+                        "autonomy": o.holds[3],
+                        "bad_action": o.holds[4],
+                    },
+                    "queue_full": o.queue_full,
+                    "tick_us": {"p50": o.tick_us[0], "p99": o.tick_us[1], "max": o.tick_us[2]},
+                    "wall_s": o.wall_s,
+                    "left_running_at": o.left_running_at,
+                    "quick_stop_at": o.quick_stop_at,
+                    "moved_after_stop_mm": o.moved_after_stop_mm,
+                    "g1_sent": o.lines_sent,
+                    "g1_executed": o.lines_executed,
+                    "link_failure": o.link_failure,
+                    "board_corrupted_lines": o.board_corrupted_rejected[0],
+                    "board_rejected_lines": o.board_corrupted_rejected[1],
+                })
+            })
+            .collect();
+        let json = serde_json::to_string_pretty(&serde_json::json!({
+            "format": "hmmarl-rehearse/1",
+            "speed": speed,
+            "episodes": episodes,
+            "summaries": metrics::summarise(&records),
+        }))?;
+        std::fs::write(path, format!("{json}\n"))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.episodes > 1 {
+        print!("{}", metrics::markdown_table(&metrics::summarise(&records)));
+    }
+    println!("recording: none (MCAP recording is not built yet)");
+    Ok(())
+}
+
+/// The default agents' directory, and the copies of its policies built into the binary (so
+/// the binary alone runs the rehearsal on a machine without the repository).
+pub const DEFAULT_AGENTS: &str = "assets/policies/hm-marl-1";
+const EMBEDDED_AGENTS: [(&str, &[u8]); 5] = [
+    (
+        "A1",
+        include_bytes!("../../assets/policies/hm-marl-1/A1.safetensors"),
+    ),
+    (
+        "A2R",
+        include_bytes!("../../assets/policies/hm-marl-1/A2R.safetensors"),
+    ),
+    (
+        "A2L",
+        include_bytes!("../../assets/policies/hm-marl-1/A2L.safetensors"),
+    ),
+    (
+        "A3R",
+        include_bytes!("../../assets/policies/hm-marl-1/A3R.safetensors"),
+    ),
+    (
+        "A3L",
+        include_bytes!("../../assets/policies/hm-marl-1/A3L.safetensors"),
+    ),
+];
+
+fn embedded_agent(name: &str) -> anyhow::Result<Box<dyn Agent>> {
+    let (_, bytes) = EMBEDDED_AGENTS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .with_context(|| format!("no built-in policy {name}"))?;
+    let policy = policy_runtime::Policy::from_bytes(bytes)
+        .with_context(|| format!("built-in policy {name}"))?;
+    Ok(Box::new(
+        PolicyAgent::new(name, policy).map_err(anyhow::Error::msg)?,
+    ))
+}
+
+fn agents(dir: &Path, mode: Mode, task: Task) -> anyhow::Result<Hierarchy<Box<dyn Agent>>> {
+    let embedded = !dir.is_dir() && dir == Path::new(DEFAULT_AGENTS) && mode == Mode::Hm;
+    if !dir.is_dir() && !embedded {
+        bail!("--agents {}: not a directory", dir.display());
+    }
+    let list: Vec<Box<dyn Agent>> = match mode {
+        Mode::Hm => SubTask::ALL
+            .iter()
+            .map(|s| -> anyhow::Result<Box<dyn Agent>> {
+                Ok(if task.stages().contains(s) {
+                    if embedded {
+                        embedded_agent(s.name())?
+                    } else {
+                        Box::new(PolicyAgent::load(dir, s.name())?)
+                    }
+                } else {
+                    Box::new(Unused(s.name()))
+                })
+            })
+            .collect::<anyhow::Result<_>>()?,
+        Mode::Sa => vec![Box::new(PolicyAgent::load(dir, task.name())?)],
+    };
+    Ok(Hierarchy::new(list))
+}
+
+/// Axis positions of the patient's devices (mm, deg), in `Axis::ALL` order.
+fn device_positions(env: &NavEnv) -> anyhow::Result<[f64; 4]> {
+    let sim = env.simulator().context("no episode")?;
+    Ok([
+        sim.insertion_mm(DeviceId::Guidewire),
+        sim.rotation_deg(DeviceId::Guidewire),
+        sim.insertion_mm(DeviceId::Catheter),
+        sim.rotation_deg(DeviceId::Catheter),
+    ])
+}
+
+/// The firmware's stepper positions in units, `Axis::ALL` order.
+fn firmware_positions(handle: &gcode::transport::SimHandle, robot: &RobotModel) -> [f64; 4] {
+    handle.with(|m| {
+        let steps = m.stepper_steps();
+        let mut out = [0.0; 4];
+        for a in Axis::ALL {
+            let spec = robot.axis(a);
+            if let Some(i) = m.config().axes.iter().position(|x| x.letter == spec.letter) {
+                out[a.index()] = steps[i] as f64 / spec.steps_per_unit;
+            }
+        }
+        out
+    })
+}
+
+fn percentiles(mut v: Vec<f64>) -> [f64; 3] {
+    if v.is_empty() {
+        return [f64::NAN; 3];
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |p: f64| v[((p / 100.0) * (v.len() - 1) as f64).round() as usize];
+    [at(50.0), at(99.0), v[v.len() - 1]]
+}
+
+/// Board silence: lines in flight and no `ok` for two control periods (of the loop's clock),
+/// and at least this long of wall time (a Marlin board acks a buffered line within
+/// milliseconds; the floor keeps an accelerated clock from calling scheduling jitter silence).
+const SILENCE_FLOOR: Duration = Duration::from_millis(25);
+
+fn episode(
+    args: &Args,
+    env: &mut NavEnv,
+    robot: &RobotModel,
+    task: Task,
+    seed: u64,
+    speed: f64,
+) -> anyhow::Result<Outcome> {
+    env.reset(task, seed)?;
+    let p = env.options().sim;
+    let sim_scale = ActionScale::simulator(p.max_translation_mm_s, p.max_rotation_deg_s);
+    let scale = ActionScale::for_robot(p.max_translation_mm_s, p.max_rotation_deg_s, robot);
+    let lengths = [
+        env.options().devices.guidewire.length_mm,
+        env.options().devices.catheter.length_mm,
+    ];
+    let limits = SafetyLimits::from_robot(robot, scale.full_scale, lengths);
+    let stage = CommandStage::new(
+        scale,
+        SafetyFilter::new(limits).map_err(anyhow::Error::msg)?,
+        10.0,
+    )
+    .map_err(anyhow::Error::msg)?;
+    let to_px = Calibration::from_matrix(camera_homography())?;
+    let to_image = Calibration::from_matrix(
+        camera_homography()
+            .try_inverse()
+            .context("camera homography")?,
+    )?;
+    let nan = std::rc::Rc::new(std::cell::Cell::new(false));
+    let agents = Hierarchy::new(
+        agents(&args.agents, env.options().mode, task)?
+            .into_agents()
+            .into_iter()
+            .map(|inner| -> Box<dyn Agent> {
+                Box::new(Faulty {
+                    inner,
+                    nan: nan.clone(),
+                })
+            })
+            .collect(),
+    );
+    let route = Route {
+        name: task.name().to_owned(),
+        perception: env.perception().context("no episode")?.clone(),
+        agents,
+        start: env.start_node(),
+    };
+    let mut controller = Controller::new(
+        to_image,
+        TrackerGate::new(200 * MS, 2),
+        vec![route],
+        stage,
+        Autonomy::new(None),
+    );
+
+    // The board, placed where the patient's devices start (as if homed and jogged there).
+    let start = device_positions(env)?;
+    let mut board = SimConfig::from_model(robot);
+    board.faults.corrupt_line_probability = args.corrupt;
+    board.seed = seed;
+    let (port, handle) = spawn_memory_sim(board, speed);
+    handle.with_mut(|m| {
+        let order: Vec<f64> = m
+            .config()
+            .axes
+            .iter()
+            .map(|x| {
+                Axis::ALL
+                    .iter()
+                    .find(|a| robot.axis(**a).letter == x.letter)
+                    .map_or(0.0, |a| start[a.index()])
+            })
+            .collect();
+        m.set_position(&order);
+    });
+    let mut driver =
+        Driver::connect(port, robot.clone(), DriverConfig::default()).context("connecting")?;
+    let handshake_lines = driver.journal().len();
+
+    let dt = 1.0 / FRAME_HZ;
+    let period = Duration::from_secs_f64(dt / speed);
+    let period_ns = (dt * 1e9) as u64;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7265_6865_6172_7365);
+    let noise = Normal::new(0.0, args.noise_px.max(1e-300)).context("noise")?;
+    let mut holds = [0u32; 5];
+    let mut queue_full = 0;
+    let mut latencies = Vec::new();
+    let t_start = Instant::now();
+    let mut next = t_start;
+    let mut ticks = 0u32;
+    let mut sequence = 0u64;
+    let mut stall_until = 0u64;
+    let mut invalid_at = None;
+    let (mut left_running_at, mut quick_stop_at) = (None, None);
+    let mut stop_position = None;
+    let (mut last_oks, mut last_ok_time) = (0u64, Instant::now());
+    for k in 0..=u64::from(args.max_steps) {
+        // The patient's devices follow what the firmware executed since the last period.
+        if k > 0 {
+            let fw = firmware_positions(&handle, robot);
+            let now = device_positions(env)?;
+            let mut action = [0.0f32; 4];
+            for i in 0..4 {
+                action[i] = ((fw[i] - now[i]) / dt / sim_scale.full_scale[i]) as f32;
+            }
+            let out = env.step(&action)?;
+            if out.terminated || out.truncated {
+                break;
+            }
+        }
+        let mut commands = Vec::new();
+        if k == 0 {
+            commands.extend([Command::Select(0), Command::Start]);
+        }
+        nan.set(false);
+        for &(kind, at) in args.faults.iter().filter(|(_, at)| *at == k) {
+            match kind {
+                FaultKind::CameraStall => stall_until = at + 5,
+                FaultKind::CameraRestart => sequence = 0,
+                FaultKind::CameraInvalid => invalid_at = Some(at),
+                FaultKind::Nan => nan.set(true),
+                FaultKind::BoardSilent => handle.with_mut(|m| {
+                    let mut f = m.config().faults.clone();
+                    f.stalls.push((m.now(), 1e9));
+                    m.set_faults(f);
+                }),
+                FaultKind::BoardDisconnect => handle.disconnect(),
+                FaultKind::Operator(c) => commands.push(c),
+            }
+        }
+        // The board's health, before anything is sent this period.
+        let status = driver.status();
+        if status.stats.oks != last_oks || status.in_flight == 0 {
+            (last_oks, last_ok_time) = (status.stats.oks, Instant::now());
+        }
+        if let Some(f) = &status.failure {
+            let fault = match f {
+                DriverError::Disconnected(_) => Fault::BoardDisconnected,
+                DriverError::LinkTimeout { .. } => Fault::BoardSilent,
+                _ => Fault::BoardError,
+            };
+            controller.event(Event::Fault(fault));
+        } else if last_ok_time.elapsed() > (2 * period).max(SILENCE_FLOOR) {
+            controller.event(Event::Fault(Fault::BoardSilent));
+        }
+        // The camera.
+        let t_ns = k * period_ns;
+        let frame = if (k > 0 && rng.random_bool(args.drop)) || k < stall_until {
+            None
+        } else {
+            let image = env.info().context("no episode")?.tracked;
+            let mut px = [[0.0; 2]; 3];
+            for (o, p) in px.iter_mut().zip(&image) {
+                let q = to_px.to_image(*p)?;
+                *o = if args.noise_px > 0.0 {
+                    [q[0] + noise.sample(&mut rng), q[1] + noise.sample(&mut rng)]
+                } else {
+                    q
+                };
+            }
+            sequence += 1;
+            Some(TrackedFrame {
+                capture_time_ns: t_ns,
+                sequence,
+                new_publisher: sequence == 1,
+                valid: invalid_at != Some(k),
+                points_px: px,
+            })
+        };
+        let t0 = Instant::now();
+        let out = controller.tick(&TickInput {
+            now_ns: t_ns + MS,
+            frame: frame.as_ref(),
+            commands: &commands,
+            position: driver.commanded_units(),
+            dt_s: dt,
+        });
+        latencies.push(t0.elapsed().as_secs_f64() * 1e6);
+        ticks += 1;
+        if left_running_at.is_none() && k > 0 && !matches!(out.state, State::Running(_)) {
+            left_running_at = Some(k);
+        }
+        match &out.command.commanded {
+            Commanded::QuickStop => {
+                if quick_stop_at.is_none() {
+                    // A dead link cannot take it; the board's own state is then what it is.
+                    let _ = driver.stop();
+                    quick_stop_at = Some(k);
+                    stop_position = Some(firmware_positions(&handle, robot));
+                }
+                if out.state == State::Stopping {
+                    controller.event(Event::Stopped);
+                }
+            }
+            Commanded::Hold(cause) => {
+                let i = match cause {
+                    HoldCause::Tracker(_) => 0,
+                    HoldCause::NoAction => 1,
+                    HoldCause::Infeasible(_) => 2,
+                    HoldCause::Autonomy => 3,
+                    HoldCause::BadAction(_) => 4,
+                };
+                holds[i] += 1;
+            }
+            Commanded::Agent(_) | Commanded::Retract(_) => {
+                match driver.step(&StepCommand {
+                    velocity: out.command.speeds,
+                    duration_s: dt,
+                    settle: false,
+                }) {
+                    Ok(_) => {}
+                    Err(DriverError::QueueFull(_)) => queue_full += 1,
+                    // The next period's health check faults the run and quick-stops.
+                    Err(_) => {}
+                }
+            }
+        }
+        if !args.quiet && k % 8 == 0 {
+            let info = env.info().context("no episode")?;
+            eprint!(
+                "\r{} seed {seed} | step {k:4} | {:?} | stage {} | remaining {:6.1} mm | tick {:5.0} us   ",
+                task.name(),
+                out.state,
+                info.decision.stage,
+                info.remaining_path_mm,
+                latencies.last().copied().unwrap_or(0.0),
+            );
+        }
+        let state = controller.state();
+        let done = matches!(state, State::Done(_)) || quick_stop_at.is_some();
+        if done {
+            break;
+        }
+        next += period;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        }
+    }
+    if !args.quiet {
+        eprintln!();
+    }
+    let link_failure = driver.failure().map(|f| f.to_string());
+    if quick_stop_at.is_none() {
+        // A normal end: let the board finish what it accepted, then stop it.
+        let _ = driver.wait_idle(Duration::from_secs(2));
+        let _ = driver.stop();
+    } else {
+        // Whatever the board still had in hand when it was stopped, given time to show.
+        std::thread::sleep(Duration::from_secs_f64((2.0 * dt / speed).max(0.05)));
+    }
+    let end_position = firmware_positions(&handle, robot);
+    let moved_after_stop_mm = stop_position.map_or(0.0, |s: [f64; 4]| {
+        [0, 2]
+            .iter()
+            .map(|&i| (end_position[i] - s[i]).abs())
+            .fold(0.0, f64::max)
+    });
+    let g1 = |t: &str| t.starts_with("G1 ");
+    let lines_sent = driver.journal()[handshake_lines..]
+        .iter()
+        .filter(|t| g1(t))
+        .count();
+    let lines_executed = handle.with(|m| m.log().executed.iter().filter(|e| g1(&e.text)).count());
+    let sent: Vec<String> = driver.journal()[handshake_lines..]
+        .iter()
+        .filter(|t| g1(t))
+        .cloned()
+        .collect();
+    let executed: Vec<String> = handle.with(|m| {
+        m.log()
+            .executed
+            .iter()
+            .filter(|e| g1(&e.text))
+            .map(|e| e.text.clone())
+            .collect()
+    });
+    if executed.len() > sent.len() || executed[..] != sent[..executed.len()] {
+        bail!(
+            "the board executed G-code the host did not send in that order ({} executed, {} sent)",
+            executed.len(),
+            sent.len()
+        );
+    }
+    let board_corrupted_rejected =
+        handle.with(|m| [m.log().corrupted_lines, m.log().rejected_lines]);
+    drop(driver);
+    handle.stop();
+    Ok(Outcome {
+        board_corrupted_rejected,
+        record: env.record()?,
+        state: controller.state(),
+        ticks,
+        holds,
+        queue_full,
+        tick_us: percentiles(latencies),
+        wall_s: t_start.elapsed().as_secs_f64(),
+        left_running_at,
+        quick_stop_at,
+        moved_after_stop_mm,
+        lines_sent,
+        lines_executed,
+        link_failure,
+    })
+}
+
+/// The arguments of `cargo run --release` with none: one real-time rehearsal with the defaults.
+pub fn defaults() -> Args {
+    use clap::Parser;
+    #[derive(Parser)]
+    struct Defaults {
+        #[command(flatten)]
+        args: Args,
+    }
+    Defaults::parse_from(["hmmarl"]).args
+}

@@ -1,0 +1,225 @@
+//! End-to-end tests of `hmmarl rehearse`: the loop drives the bench's patient only through the
+//! simulated firmware and reaches the target the judge scores; every injected fault ends in its
+//! defined safe state (hold, or fault and quick stop within one control period of its
+//! detection); the binary alone, copied into an empty directory, runs it on its built-in
+//! agents; bad arguments are clear errors.
+
+use std::process::Command;
+
+fn hmmarl() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_hmmarl"))
+}
+
+fn text(out: &std::process::Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+/// A12L on the phantom, 5 times real time: the shipped agents reach the left common carotid
+/// (in silico they solve every A12L episode there), the devices moved by the firmware alone.
+#[test]
+fn a_rehearsal_reaches_the_target_through_the_firmware() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("judge.json");
+    let out = hmmarl()
+        .args(["rehearse", "--task", "A12L", "--speed", "5", "--quiet"])
+        .args(["--max-steps", "600", "--out"])
+        .arg(&report)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    assert!(t.contains("A12L seed 0: success (judge, 3-D truth)"), "{t}");
+    assert!(t.contains("recording: none"), "{t}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(report["format"], "hmmarl-rehearse/1");
+    let r = &report["episodes"][0]["record"];
+    assert_eq!(r["task"], "A12L");
+    assert_eq!(r["anatomy"], "phantom");
+    assert_eq!(r["end"], "success");
+    let steps = r["steps"].as_u64().unwrap();
+    // The expert needs ~40 s of procedure time for A12L; the agents some 280 periods.
+    assert!((100..600).contains(&steps), "{steps} steps");
+    assert!(r["remaining_path_mm"].as_f64().unwrap() < 10.0);
+}
+
+/// One A12L rehearsal at 5 times real time with `extra` arguments; its episode's JSON.
+fn rehearse(extra: &[&str]) -> serde_json::Value {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.json");
+    let out = hmmarl()
+        .args([
+            "rehearse", "--task", "A12L", "--speed", "5", "--quiet", "--out",
+        ])
+        .arg(&path)
+        .args(extra)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{extra:?}: {}", text(&out));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    report["episodes"][0].clone()
+}
+
+fn u(v: &serde_json::Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("{v} is not a count"))
+}
+
+/// Faults that end the run: the state names the fault, the quick stop (M410) goes out within
+/// one control period of the fault's detection, and nothing moves after it.
+#[test]
+fn run_ending_faults_quick_stop_within_a_period() {
+    // NaN action at period 30: that tick holds, the next quick-stops.
+    let e = rehearse(&["--fault", "nan@30", "--max-steps", "100"]);
+    assert_eq!(e["state"], "Faulted(BadAction)");
+    assert_eq!(u(&e["holds"]["bad_action"]), 1);
+    assert_eq!(u(&e["left_running_at"]), 30);
+    assert_eq!(u(&e["quick_stop_at"]), 31);
+    assert!(e["moved_after_stop_mm"].as_f64().unwrap() < 1e-6, "{e}");
+    // The serial link drops at 30: the next period's health check faults and stops.
+    let e = rehearse(&["--fault", "board-disconnect@30", "--max-steps", "100"]);
+    assert_eq!(e["state"], "Faulted(BoardDisconnected)");
+    let (left, stop) = (u(&e["left_running_at"]), u(&e["quick_stop_at"]));
+    assert!((31..=32).contains(&left) && stop == left, "{e}");
+    assert!(
+        e["link_failure"].as_str().unwrap().contains("link lost"),
+        "{e}"
+    );
+    // The board goes silent at 30: silence is two periods without an `ok`; it stops reading,
+    // so the lines sent after it were never executed.
+    let e = rehearse(&["--fault", "board-silent@30", "--max-steps", "100"]);
+    assert_eq!(e["state"], "Faulted(BoardSilent)");
+    let stop = u(&e["quick_stop_at"]);
+    assert!((32..=35).contains(&stop), "{e}");
+    assert_eq!(u(&e["left_running_at"]), stop);
+    assert!(
+        u(&e["g1_executed"]) <= 31 && u(&e["g1_sent"]) > u(&e["g1_executed"]),
+        "{e}"
+    );
+    // The operator aborts at 30: quick stop at once, then done.
+    let e = rehearse(&["--fault", "abort@30", "--max-steps", "100"]);
+    assert_eq!(e["state"], "Done(Aborted)");
+    assert_eq!(u(&e["quick_stop_at"]), 30);
+    assert!(e["moved_after_stop_mm"].as_f64().unwrap() < 1e-6, "{e}");
+}
+
+/// Faults that only hold: the devices wait and the run goes on when the cause is gone.
+#[test]
+fn tracker_faults_and_a_pause_hold_and_the_run_goes_on() {
+    // No frames for periods 30-34: at 30 the newest frame (29) is 134 ms old and acted on
+    // already (no action); from 31 it is older than 200 ms (stale) until frames return at 35.
+    let e = rehearse(&["--fault", "camera-stall@30", "--max-steps", "80"]);
+    assert_eq!(e["state"], "Running(0)");
+    assert_eq!(u(&e["holds"]["no_action"]), 1, "{e}");
+    assert_eq!(u(&e["holds"]["tracker"]), 4, "{e}");
+    // A tracker restart: the gate waits for two good frames of the new publisher.
+    let e = rehearse(&["--fault", "camera-restart@30", "--max-steps", "80"]);
+    assert_eq!(e["state"], "Running(0)");
+    assert_eq!(u(&e["holds"]["tracker"]), 1, "{e}");
+    // One invalid frame: one hold.
+    let e = rehearse(&["--fault", "camera-invalid@30", "--max-steps", "80"]);
+    assert_eq!(u(&e["holds"]["tracker"]), 1, "{e}");
+    assert_eq!(e["state"], "Running(0)");
+    // Pause at 30, resume at 50: 20 periods held by the operator, the agent drives again.
+    let e = rehearse(&[
+        "--fault",
+        "pause@30",
+        "--fault",
+        "resume@50",
+        "--max-steps",
+        "80",
+    ]);
+    assert_eq!(u(&e["holds"]["autonomy"]), 20, "{e}");
+    assert_eq!(e["state"], "Running(0)");
+    assert_eq!(e["g1_sent"], 60);
+}
+
+/// 2 % of the lines corrupted on the way to the board: those rejected are re-sent; the board
+/// executes exactly the host's G1 lines, in order (the rehearsal fails otherwise), and the
+/// patient reaches the target.
+#[test]
+fn corrupted_serial_lines_are_neither_lost_nor_doubled() {
+    let e = rehearse(&["--corrupt", "0.02", "--max-steps", "600"]);
+    assert!(u(&e["board_corrupted_lines"]) >= 1, "{e}");
+    // (The two counts need not match one for one, e.g. a line corrupted as the run ends.)
+    assert!(u(&e["board_rejected_lines"]) >= 1, "{e}");
+    assert_eq!(e["g1_sent"], e["g1_executed"]);
+    assert_eq!(e["record"]["end"], "success", "{e}");
+}
+
+/// A retraction pulls both devices back to the lower soft limits and ends the run.
+#[test]
+fn a_retraction_ends_at_the_lower_limits() {
+    let e = rehearse(&["--fault", "retract@30", "--max-steps", "600"]);
+    assert_eq!(e["state"], "Done(Retracted)", "{e}");
+    assert!(e["quick_stop_at"].is_null());
+}
+
+#[test]
+fn the_binary_alone_rehearses_on_its_built_in_agents() {
+    let dir = tempfile::tempdir().unwrap();
+    let bin = dir.path().join("hmmarl");
+    std::fs::copy(env!("CARGO_BIN_EXE_hmmarl"), &bin).unwrap();
+    let out = Command::new(&bin)
+        .args(["rehearse", "--fast", "--quiet", "--max-steps", "40"])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    // 40 periods are too few to arrive; the run ends at the step limit with the judge's verdict.
+    assert!(
+        t.contains("A12L seed 0: no success (judge, 3-D truth) after 4"),
+        "{t}"
+    );
+    // Only the binary is there: nothing was written beside it.
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, ["hmmarl"]);
+    // The built-in copy is used only for the default directory: another missing one is an error.
+    let out = Command::new(&bin)
+        .args(["rehearse", "--fast", "--agents", "nowhere"])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(text(&out).contains("--agents nowhere: not a directory"));
+}
+
+#[test]
+fn bad_arguments_are_clear_errors() {
+    for (args, message) in [
+        (
+            vec!["--speed", "0"],
+            "--speed 0: expected a number in (0, 100]",
+        ),
+        (vec!["--episodes", "0"], "--episodes must be at least 1"),
+        (vec!["--drop", "1.5"], "--drop 1.5: expected a probability"),
+        (
+            vec!["--noise-px=-1"],
+            "--noise-px -1: expected a number >= 0",
+        ),
+        (vec!["--mode", "xx"], "--mode xx: expected hm or sa"),
+        (vec!["--task", "A9"], "A9"),
+        (vec!["--anatomy", "no-such.json"], "no-such.json"),
+    ] {
+        let out = hmmarl()
+            .arg("rehearse")
+            .args(&args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .unwrap();
+        let t = text(&out);
+        assert!(!out.status.success(), "{args:?} was accepted");
+        assert!(t.contains(message), "{args:?}: {t}");
+        assert!(!t.contains("panicked"), "{t}");
+    }
+}
