@@ -7,9 +7,9 @@
 //!     cargo bench -p nav-env --bench tick -- --json  # one JSON object
 //!
 //! The frames are the environment's own tracked points of A12R episodes on patient-01 (seeds
-//! 0, 1, ...) driven by the shipped HM-MARL-1 agents through the controller, so the ticks cross
-//! the localiser's searches, the TSM's hand-over and the safety filter's solves as a run does.
-//! Only the tick and the G-code are timed, not the simulator.
+//! 0, 1, ...) whose devices follow the controller's filtered commands (the shipped HM-MARL-1
+//! agents), so the ticks cross the localiser's searches, the TSM's hand-over and the safety
+//! filter's solves as a run does. Only the tick and the G-code are timed, not the simulator.
 
 use std::hint::black_box;
 use std::path::Path;
@@ -21,6 +21,7 @@ use control::{
 };
 use gcode::{MotionPlanner, RobotModel, StepCommand};
 use nav_env::{EnvOptions, Mode, NavEnv, SubTask, Task};
+use rod_sim::DeviceId;
 use tsm::{Agent, Hierarchy};
 use vessel_tree::generator::{find_preset, generate_preset};
 
@@ -47,6 +48,7 @@ fn main() {
     let task = Task::A12R;
     let p = env.options().sim;
     let scale = ActionScale::for_robot(p.max_translation_mm_s, p.max_rotation_deg_s, &robot);
+    let sim_scale = ActionScale::simulator(p.max_translation_mm_s, p.max_rotation_deg_s);
     let limits = SafetyLimits::from_robot(&robot, scale.full_scale, [1500.0, 900.0]);
 
     let mut times = Vec::with_capacity(TICKS + 500);
@@ -79,8 +81,14 @@ fn main() {
             Autonomy::new(None),
         );
         let mut planner = MotionPlanner::new(robot.clone());
-        // Mid-stroke, the catheter carriage ahead of the wire's by more than the minimum gap.
-        let start_units = [300.0, 0.0, 200.0, 0.0];
+        // The board where the devices start (as the rehearsal places it).
+        let sim = env.simulator().unwrap();
+        let start_units = [
+            sim.insertion_mm(DeviceId::Guidewire),
+            sim.rotation_deg(DeviceId::Guidewire),
+            sim.insertion_mm(DeviceId::Catheter),
+            sim.rotation_deg(DeviceId::Catheter),
+        ];
         let steps =
             std::array::from_fn(|i| (start_units[i] * robot.axes[i].steps_per_unit).round() as i64);
         planner.set_position_steps(steps, start_units);
@@ -125,7 +133,12 @@ fn main() {
                 line += 1;
                 moves += 1;
             }
-            let Some(action) = out.action else { break };
+            if out.action.is_none() {
+                break;
+            }
+            // The devices follow the command (the firmware's part, untimed here).
+            let v = out.command.speeds;
+            let action = std::array::from_fn(|i| (v[i] / sim_scale.full_scale[i]) as f32);
             let step = env.step(&action).expect("step");
             if step.terminated || step.truncated {
                 break;
