@@ -161,6 +161,44 @@ fn a_retraction_ends_at_the_lower_limits() {
     assert!(e["quick_stop_at"].is_null());
 }
 
+/// SIGINT during a real-time rehearsal: the episode is aborted with a quick stop within the
+/// period, the report is written, and the program exits with an error saying so.
+#[test]
+fn sigint_aborts_with_a_quick_stop_and_keeps_the_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.json");
+    let child = hmmarl()
+        .args(["rehearse", "--quiet", "--out"])
+        .arg(&path)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let out = child.wait_with_output().unwrap();
+    let t = text(&out);
+    assert!(!out.status.success(), "{t}");
+    assert!(
+        t.contains("error: interrupted: the running episode was aborted"),
+        "{t}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let e = &report["episodes"][0];
+    assert_eq!(e["state"], "Done(Aborted)", "{e}");
+    // Real time, 3 s: some 20 periods ran; the stop went out in the period that saw the signal.
+    let stop = u(&e["quick_stop_at"]);
+    assert!((10..40).contains(&stop), "{e}");
+    assert_eq!(u(&e["left_running_at"]), stop);
+    assert!(e["moved_after_stop_mm"].as_f64().unwrap() < 1e-6, "{e}");
+}
+
 #[test]
 fn the_binary_alone_rehearses_on_its_built_in_agents() {
     let dir = tempfile::tempdir().unwrap();

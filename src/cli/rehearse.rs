@@ -33,6 +33,14 @@ use rod_sim::DeviceId;
 use tsm::{Agent, Hierarchy};
 
 const MS: u64 = 1_000_000;
+
+/// Set by SIGINT, SIGTERM or SIGHUP: the running episode is aborted (quick stop), what was
+/// rehearsed so far is reported and written, and the program exits with an error.
+static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+fn interrupted() -> bool {
+    INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst)
+}
 /// The study's tracker frame rate.
 const FRAME_HZ: f64 = 7.5;
 
@@ -236,8 +244,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     options.mode = mode;
     options.limits.max_steps = args.max_steps;
     let mut env = NavEnv::new(tree, options).context("building the bench's patient")?;
+    ctrlc::set_handler(|| INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst))
+        .context("installing the SIGINT handler")?;
     let mut outcomes = Vec::new();
     for i in 0..args.episodes {
+        if interrupted() {
+            break;
+        }
         let seed = args.seed + u64::from(i);
         let o = episode(&args, &mut env, &robot, task, seed, speed)
             .with_context(|| format!("rehearsal of {task} on {} seed {seed}", args.anatomy))?;
@@ -314,10 +327,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         std::fs::write(path, format!("{json}\n"))
             .with_context(|| format!("writing {}", path.display()))?;
     }
-    if args.episodes > 1 {
+    if records.len() > 1 {
         print!("{}", metrics::markdown_table(&metrics::summarise(&records)));
     }
     println!("recording: none (MCAP recording is not built yet)");
+    if interrupted() {
+        bail!(
+            "interrupted: the running episode was aborted (quick stop); {} of {} episodes reported{}",
+            records.len(),
+            args.episodes,
+            args.out.as_ref().map_or(String::new(), |p| format!(
+                " and written to {}",
+                p.display()
+            ))
+        );
+    }
     Ok(())
 }
 
@@ -539,6 +563,9 @@ fn episode(
         if k == 0 {
             commands.extend([Command::Select(0), Command::Start]);
         }
+        if interrupted() {
+            commands.push(Command::Abort);
+        }
         nan.set(false);
         for &(kind, at) in args.faults.iter().filter(|(_, at)| *at == k) {
             match kind {
@@ -654,7 +681,7 @@ fn episode(
             );
         }
         let state = controller.state();
-        let done = matches!(state, State::Done(_)) || quick_stop_at.is_some();
+        let done = matches!(state, State::Done(_)) || quick_stop_at.is_some() || interrupted();
         if done {
             break;
         }
