@@ -31,6 +31,8 @@ enum Command {
     /// Evaluation of agents (HM-MARL or single agent) on the study's tasks; statistics.
     Eval(cli::eval::Args),
     Rehearse(cli::rehearse::Args),
+    /// Re-run a rehearsal's recording (MCAP) through the controller and check every output.
+    Replay(cli::rehearse::ReplayArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -53,6 +55,7 @@ fn main() -> std::process::ExitCode {
         Command::Tracker(args) => cli::tracker::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::Rehearse(args) => cli::rehearse::run(args),
+        Command::Replay(args) => cli::rehearse::replay(args),
     })
 }
 

@@ -26,7 +26,7 @@ fn a_rehearsal_reaches_the_target_through_the_firmware() {
     let report = dir.path().join("judge.json");
     let out = hmmarl()
         .args(["rehearse", "--task", "A12L", "--speed", "5", "--quiet"])
-        .args(["--max-steps", "600", "--out"])
+        .args(["--max-steps", "600", "--no-record", "--out"])
         .arg(&report)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
@@ -34,7 +34,7 @@ fn a_rehearsal_reaches_the_target_through_the_firmware() {
     let t = text(&out);
     assert!(out.status.success(), "{t}");
     assert!(t.contains("A12L seed 0: success (judge, 3-D truth)"), "{t}");
-    assert!(t.contains("recording: none"), "{t}");
+    assert!(t.contains("recording: "), "{t}");
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(report["format"], "hmmarl-rehearse/1");
@@ -167,9 +167,12 @@ fn a_retraction_ends_at_the_lower_limits() {
 fn sigint_aborts_with_a_quick_stop_and_keeps_the_report() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("r.json");
+    let recording = dir.path().join("r.mcap");
     let child = hmmarl()
         .args(["rehearse", "--quiet", "--out"])
         .arg(&path)
+        .arg("--record")
+        .arg(&recording)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -199,6 +202,91 @@ fn sigint_aborts_with_a_quick_stop_and_keeps_the_report() {
     assert!(e["moved_after_stop_mm"].as_f64().unwrap() < 1e-6, "{e}");
 }
 
+/// Record -> replay: every tick's output is reproduced bit for bit from the recorded inputs,
+/// through faults, holds and operator commands; a file cut off mid-run replays up to the cut;
+/// a changed policy file or a file that is not a recording is a clear error.
+#[test]
+fn recordings_replay_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let agents = dir.path().join("agents");
+    std::fs::create_dir(&agents).unwrap();
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/policies/hm-marl-1");
+    for e in std::fs::read_dir(shipped).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), agents.join(e.file_name())).unwrap();
+    }
+    let path = dir.path().join("r.mcap");
+    let faults = [
+        "camera-stall@20",
+        "camera-restart@40",
+        "pause@50",
+        "resume@60",
+        "board-silent@90",
+    ];
+    let mut cmd = hmmarl();
+    cmd.args([
+        "rehearse",
+        "--fast",
+        "--quiet",
+        "--noise-px",
+        "0.5",
+        "--agents",
+    ])
+    .arg(&agents)
+    .arg("--record")
+    .arg(&path);
+    for f in faults {
+        cmd.args(["--fault", f]);
+    }
+    let out = cmd
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let replay = |p: &std::path::Path| hmmarl().arg("replay").arg(p).output().unwrap();
+    let out = replay(&path);
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    let ticks: usize = t
+        .split("replayed ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{t}"));
+    assert!((91..=96).contains(&ticks), "board silent at 90: {t}");
+    // Cut off in the middle (as by a crash): the ticks before the cut replay.
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let out = replay(&cut);
+    let t = text(&out);
+    assert!(
+        out.status.success() && t.contains("the file is cut off after them"),
+        "{t}"
+    );
+    // A policy file changed since the recording.
+    let mut a1 = std::fs::read(agents.join("A1.safetensors")).unwrap();
+    let last = a1.len() - 1;
+    a1[last] ^= 1;
+    std::fs::write(agents.join("A1.safetensors"), a1).unwrap();
+    let out = replay(&path);
+    assert!(!out.status.success());
+    assert!(
+        text(&out).contains("A1.safetensors: not the policy the recording was made with"),
+        "{}",
+        text(&out)
+    );
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"not an mcap file").unwrap();
+    let out = replay(&junk);
+    assert!(!out.status.success());
+    assert!(
+        text(&out).contains("not an MCAP recording"),
+        "{}",
+        text(&out)
+    );
+}
+
 #[test]
 fn the_binary_alone_rehearses_on_its_built_in_agents() {
     let dir = tempfile::tempdir().unwrap();
@@ -216,12 +304,28 @@ fn the_binary_alone_rehearses_on_its_built_in_agents() {
         t.contains("A12L seed 0: no success (judge, 3-D truth) after 4"),
         "{t}"
     );
-    // Only the binary is there: nothing was written beside it.
-    let names: Vec<_> = std::fs::read_dir(dir.path())
+    // Nothing was written beside the binary but the recording, which replays there.
+    let mut names: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()
         .map(|e| e.unwrap().file_name())
         .collect();
-    assert_eq!(names, ["hmmarl"]);
+    names.sort();
+    assert_eq!(names, ["hmmarl", "runs"]);
+    assert!(
+        t.contains("recording: runs/rehearse/A12L-seed0.mcap"),
+        "{t}"
+    );
+    let out = Command::new(&bin)
+        .args(["replay", "runs/rehearse/A12L-seed0.mcap"])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        text(&out).contains("every output identical"),
+        "{}",
+        text(&out)
+    );
     // The built-in copy is used only for the default directory: another missing one is an error.
     let out = Command::new(&bin)
         .args(["rehearse", "--fast", "--agents", "nowhere"])

@@ -2,6 +2,7 @@
 
 pub mod eval;
 pub mod policy;
+pub mod record;
 pub mod rehearse;
 pub mod robot;
 pub mod sim;

@@ -13,7 +13,9 @@
 //! firmware's stepper positions; the camera takes a frame; the controller ticks; the command
 //! goes to the driver (`G1`, or `M410` on a quick stop).
 
+use std::cell::Cell;
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -25,7 +27,10 @@ use control::{
 use gcode::transport::spawn_memory_sim;
 use gcode::{Axis, Driver, DriverConfig, DriverError, RobotModel, SimConfig, StepCommand};
 use nalgebra::Matrix3;
-use nav_env::{EnvOptions, EpisodeRecord, Mode, NavEnv, SubTask, Task, metrics};
+use nav_env::{CArmProjection, EnvOptions, EpisodeRecord, Mode, NavEnv, SubTask, Task, metrics};
+use serde_json::{Value, json};
+
+use super::record::{self, ERROR, INFO, Recorder, WARNING};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -96,6 +101,13 @@ pub struct Args {
     /// `pause`, `resume`, `abort`, `retract` (operator commands).
     #[arg(long = "fault", value_parser = parse_fault)]
     pub faults: Vec<(FaultKind, u64)>,
+    /// The MCAP recording (default `runs/rehearse/<TASK>-seed<S>.mcap`; with several
+    /// episodes `-seed<S>` is added to the name given).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Record nothing.
+    #[arg(long, conflicts_with = "record")]
+    pub no_record: bool,
     /// No live status line.
     #[arg(long)]
     pub quiet: bool,
@@ -154,7 +166,7 @@ fn parse_fault(s: &str) -> Result<(FaultKind, u64), String> {
 /// An agent whose action turns NaN at the ticks in `at` (fault injection).
 struct Faulty {
     inner: Box<dyn Agent>,
-    nan: std::rc::Rc<std::cell::Cell<bool>>,
+    nan: Rc<Cell<bool>>,
 }
 
 impl Agent for Faulty {
@@ -209,6 +221,8 @@ pub struct Outcome {
     pub lines_executed: usize,
     /// The driver's failure, if the link failed.
     pub link_failure: Option<String>,
+    /// The MCAP recording, when one was written.
+    pub recording: Option<PathBuf>,
     /// Lines the board corrupted on purpose (`--corrupt`) and lines it rejected (bad checksum
     /// or line number: each one re-sent by the driver).
     pub board_corrupted_rejected: [u64; 2],
@@ -330,7 +344,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if records.len() > 1 {
         print!("{}", metrics::markdown_table(&metrics::summarise(&records)));
     }
-    println!("recording: none (MCAP recording is not built yet)");
+    let recordings: Vec<String> = outcomes
+        .iter()
+        .filter_map(|o| o.recording.as_ref().map(|p| p.display().to_string()))
+        .collect();
+    if recordings.is_empty() {
+        println!("recording: none (--no-record)");
+    } else {
+        println!("recording: {}", recordings.join(", "));
+    }
     if interrupted() {
         bail!(
             "interrupted: the running episode was aborted (quick stop); {} of {} episodes reported{}",
@@ -443,22 +465,19 @@ fn percentiles(mut v: Vec<f64>) -> [f64; 3] {
     [at(50.0), at(99.0), v[v.len() - 1]]
 }
 
-/// Board silence: lines in flight and no `ok` for two control periods (of the loop's clock),
-/// and at least this long of wall time (a Marlin board acks a buffered line within
-/// milliseconds; the floor keeps an accelerated clock from calling scheduling jitter silence).
-const SILENCE_FLOOR: Duration = Duration::from_millis(25);
+/// The rehearsal's controller type.
+type BenchController = Controller<CArmProjection, Box<dyn Agent>>;
 
-fn episode(
-    args: &Args,
-    env: &mut NavEnv,
+/// The controller of a rehearsal (and of its replay): the episode's perception, the agents
+/// (each wrapped so that a fault injection can turn its action NaN), the camera's inverse
+/// calibration, the robot's limits.
+fn controller_for(
+    env: &NavEnv,
     robot: &RobotModel,
+    agents_dir: &Path,
     task: Task,
-    seed: u64,
-    speed: f64,
-) -> anyhow::Result<Outcome> {
-    env.reset(task, seed)?;
+) -> anyhow::Result<(BenchController, Rc<Cell<bool>>)> {
     let p = env.options().sim;
-    let sim_scale = ActionScale::simulator(p.max_translation_mm_s, p.max_rotation_deg_s);
     let scale = ActionScale::for_robot(p.max_translation_mm_s, p.max_rotation_deg_s, robot);
     let lengths = [
         env.options().devices.guidewire.length_mm,
@@ -471,15 +490,14 @@ fn episode(
         10.0,
     )
     .map_err(anyhow::Error::msg)?;
-    let to_px = Calibration::from_matrix(camera_homography())?;
     let to_image = Calibration::from_matrix(
         camera_homography()
             .try_inverse()
             .context("camera homography")?,
     )?;
-    let nan = std::rc::Rc::new(std::cell::Cell::new(false));
+    let nan = Rc::new(Cell::new(false));
     let agents = Hierarchy::new(
-        agents(&args.agents, env.options().mode, task)?
+        agents(agents_dir, env.options().mode, task)?
             .into_agents()
             .into_iter()
             .map(|inner| -> Box<dyn Agent> {
@@ -496,13 +514,41 @@ fn episode(
         agents,
         start: env.start_node(),
     };
-    let mut controller = Controller::new(
+    let controller = Controller::new(
         to_image,
         TrackerGate::new(200 * MS, 2),
         vec![route],
         stage,
         Autonomy::new(None),
     );
+    Ok((controller, nan))
+}
+
+/// Board silence: lines in flight and no `ok` for two control periods (of the loop's clock),
+/// and at least this long of wall time (a Marlin board acks a buffered line within
+/// milliseconds; the floor keeps an accelerated clock from calling scheduling jitter silence).
+const SILENCE_FLOOR: Duration = Duration::from_millis(25);
+
+fn episode(
+    args: &Args,
+    env: &mut NavEnv,
+    robot: &RobotModel,
+    task: Task,
+    seed: u64,
+    speed: f64,
+) -> anyhow::Result<Outcome> {
+    env.reset(task, seed)?;
+    let p = env.options().sim;
+    let sim_scale = ActionScale::simulator(p.max_translation_mm_s, p.max_rotation_deg_s);
+    let to_px = Calibration::from_matrix(camera_homography())?;
+    let (mut controller, nan) = controller_for(env, robot, &args.agents, task)?;
+    let mut recorder = match record_path(args, task, seed) {
+        Some(path) => Some(Recorder::create(
+            &path,
+            &config_json(args, task, seed, speed, robot)?,
+        )?),
+        None => None,
+    };
 
     // The board, placed where the patient's devices start (as if homed and jogged there).
     let start = device_positions(env)?;
@@ -587,15 +633,18 @@ fn episode(
         if status.stats.oks != last_oks || status.in_flight == 0 {
             (last_oks, last_ok_time) = (status.stats.oks, Instant::now());
         }
+        let mut events = Vec::new();
         if let Some(f) = &status.failure {
-            let fault = match f {
+            events.push(Event::Fault(match f {
                 DriverError::Disconnected(_) => Fault::BoardDisconnected,
                 DriverError::LinkTimeout { .. } => Fault::BoardSilent,
                 _ => Fault::BoardError,
-            };
-            controller.event(Event::Fault(fault));
+            }));
         } else if last_ok_time.elapsed() > (2 * period).max(SILENCE_FLOOR) {
-            controller.event(Event::Fault(Fault::BoardSilent));
+            events.push(Event::Fault(Fault::BoardSilent));
+        }
+        for &e in &events {
+            controller.event(e);
         }
         // The camera.
         let t_ns = k * period_ns;
@@ -621,16 +670,18 @@ fn episode(
                 points_px: px,
             })
         };
-        let t0 = Instant::now();
-        let out = controller.tick(&TickInput {
+        let input = TickInput {
             now_ns: t_ns + MS,
             frame: frame.as_ref(),
             commands: &commands,
             position: driver.commanded_units(),
             dt_s: dt,
-        });
+        };
+        let t0 = Instant::now();
+        let out = controller.tick(&input);
         latencies.push(t0.elapsed().as_secs_f64() * 1e6);
         ticks += 1;
+        let mut after = Vec::new();
         if left_running_at.is_none() && k > 0 && !matches!(out.state, State::Running(_)) {
             left_running_at = Some(k);
         }
@@ -644,6 +695,7 @@ fn episode(
                 }
                 if out.state == State::Stopping {
                     controller.event(Event::Stopped);
+                    after.push(Event::Stopped);
                 }
             }
             Commanded::Hold(cause) => {
@@ -657,17 +709,45 @@ fn episode(
                 holds[i] += 1;
             }
             Commanded::Agent(_) | Commanded::Retract(_) => {
-                match driver.step(&StepCommand {
+                let sent = driver.step(&StepCommand {
                     velocity: out.command.speeds,
                     duration_s: dt,
                     settle: false,
-                }) {
-                    Ok(_) => {}
-                    Err(DriverError::QueueFull(_)) => queue_full += 1,
+                });
+                match (&sent, recorder.as_mut()) {
+                    (Ok(mv), Some(r)) => {
+                        for line in mv.g1.iter().chain(&mv.settle) {
+                            r.write("/gcode/sent", t_ns + MS, &json!({ "line": line }))?;
+                        }
+                    }
+                    (Err(DriverError::QueueFull(_)), _) => queue_full += 1,
                     // The next period's health check faults the run and quick-stops.
-                    Err(_) => {}
+                    _ => {}
                 }
             }
+        }
+        if let Some(r) = recorder.as_mut() {
+            let time = t_ns + MS;
+            r.write(
+                "/tick/input",
+                time,
+                &input_json(&input, nan.get(), &events, &after),
+            )?;
+            r.write("/tick/output", time, &output_json(&out))?;
+            if quick_stop_at == Some(k) {
+                r.log(
+                    time,
+                    WARNING,
+                    &format!("quick stop (M410) in state {:?}", out.state),
+                )?;
+            }
+            if let Some(e) = &out.error {
+                r.log(time, ERROR, &format!("{e:?}"))?;
+            }
+            for e in &events {
+                r.log(time, ERROR, &format!("{e:?}"))?;
+            }
+            r.flush()?;
         }
         if !args.quiet && k % 8 == 0 {
             let info = env.info().context("no episode")?;
@@ -740,9 +820,28 @@ fn episode(
         handle.with(|m| [m.log().corrupted_lines, m.log().rejected_lines]);
     drop(driver);
     handle.stop();
+    let record = env.record()?;
+    let recording = match recorder {
+        Some(mut r) => {
+            let end = u64::from(ticks) * period_ns;
+            r.log(
+                end,
+                INFO,
+                &format!(
+                    "end: judge {:?}, controller {:?}, {} periods",
+                    record.end,
+                    controller.state(),
+                    ticks
+                ),
+            )?;
+            Some(r.finish()?)
+        }
+        None => None,
+    };
     Ok(Outcome {
+        recording,
         board_corrupted_rejected,
-        record: env.record()?,
+        record,
         state: controller.state(),
         ticks,
         holds,
@@ -756,6 +855,290 @@ fn episode(
         lines_executed,
         link_failure,
     })
+}
+
+/// Where an episode's recording goes, if anywhere.
+fn record_path(args: &Args, task: Task, seed: u64) -> Option<PathBuf> {
+    if args.no_record {
+        return None;
+    }
+    Some(match &args.record {
+        None => PathBuf::from(format!("runs/rehearse/{}-seed{seed}.mcap", task.name())),
+        Some(p) if args.episodes == 1 => p.clone(),
+        Some(p) => {
+            let stem = p
+                .file_stem()
+                .map_or("rehearsal".into(), |s| s.to_string_lossy());
+            p.with_file_name(format!("{stem}-seed{seed}.mcap"))
+        }
+    })
+}
+
+/// What a replay needs to rebuild the controller, and what the rehearsal was.
+fn config_json(
+    args: &Args,
+    task: Task,
+    seed: u64,
+    speed: f64,
+    robot: &RobotModel,
+) -> anyhow::Result<Value> {
+    let builtin = !args.agents.is_dir() && args.agents == Path::new(DEFAULT_AGENTS);
+    let mut files = serde_json::Map::new();
+    if !builtin {
+        for s in SubTask::ALL {
+            let path = args.agents.join(format!("{}.safetensors", s.name()));
+            if let Ok(bytes) = std::fs::read(&path) {
+                files.insert(s.name().into(), json!(format!("{:016x}", fnv1a(&bytes))));
+            }
+        }
+    }
+    Ok(json!({
+        "format": RECORDING_FORMAT,
+        "task": task.name(),
+        "seed": seed,
+        "anatomy": args.anatomy,
+        "mode": args.mode,
+        "max_steps": args.max_steps,
+        "agents": if builtin { json!("built-in") } else { json!(args.agents) },
+        "agent_files_fnv1a64": files,
+        "robot": args.robot.as_ref().map_or(json!("built-in"), |p| json!(p)),
+        "robot_name": robot.name,
+        "speed": speed,
+        "noise_px": args.noise_px,
+        "drop": args.drop,
+        "corrupt": args.corrupt,
+        "camera_homography": camera_homography().as_slice(),
+        "faults": args.faults.iter().map(|(k, at)| format!("{k:?}@{at}")).collect::<Vec<_>>(),
+    }))
+}
+
+/// The recording's format name (the `/config` message's `format`).
+pub const RECORDING_FORMAT: &str = "hmmarl-recording/1";
+
+/// FNV-1a, 64 bit: identifies the policy files a recording was made with (not a security
+/// hash: it tells a replay that the files changed).
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+fn command_name(c: Command) -> String {
+    format!("{c:?}")
+}
+
+fn parse_command(s: &str) -> Option<Command> {
+    Some(match s {
+        "Start" => Command::Start,
+        "Pause" => Command::Pause,
+        "Resume" => Command::Resume,
+        "Retract" => Command::Retract,
+        "Abort" => Command::Abort,
+        "Heartbeat" => Command::Heartbeat,
+        _ => Command::Select(s.strip_prefix("Select(")?.strip_suffix(')')?.parse().ok()?),
+    })
+}
+
+fn parse_event(s: &str) -> Option<Event> {
+    Some(match s {
+        "TargetReached" => Event::TargetReached,
+        "Retracted" => Event::Retracted,
+        "Stopped" => Event::Stopped,
+        "Fault(BadAction)" => Event::Fault(Fault::BadAction),
+        "Fault(BoardSilent)" => Event::Fault(Fault::BoardSilent),
+        "Fault(BoardDisconnected)" => Event::Fault(Fault::BoardDisconnected),
+        "Fault(BoardError)" => Event::Fault(Fault::BoardError),
+        "Fault(Solver)" => Event::Fault(Fault::Solver),
+        "Fault(Perception)" => Event::Fault(Fault::Perception),
+        _ => return None,
+    })
+}
+
+/// A tick's inputs: everything the controller was given (the replay feeds exactly these).
+fn input_json(input: &TickInput<'_>, nan: bool, before: &[Event], after: &[Event]) -> Value {
+    json!({
+        "now_ns": input.now_ns,
+        "frame": input.frame.map(|f| json!({
+            "capture_time_ns": f.capture_time_ns,
+            "sequence": f.sequence,
+            "new_publisher": f.new_publisher,
+            "valid": f.valid,
+            "points_px": f.points_px,
+        })),
+        "commands": input.commands.iter().map(|&c| command_name(c)).collect::<Vec<_>>(),
+        "position": input.position,
+        "dt_s": input.dt_s,
+        "nan_injected": nan,
+        "events_before": before.iter().map(|e| format!("{e:?}")).collect::<Vec<_>>(),
+        "events_after": after.iter().map(|e| format!("{e:?}")).collect::<Vec<_>>(),
+    })
+}
+
+/// A tick's outputs (floats as shortest round-trip decimals: equal text, equal bits).
+fn output_json(out: &control::TickOutput) -> Value {
+    json!({
+        "state": format!("{:?}", out.state),
+        "gate": format!("{:?}", out.gate),
+        "speeds": out.command.speeds,
+        "commanded": format!("{:?}", out.command.commanded),
+        "action": out.action.map(|a| a.map(|x| format!("{x:?}"))),
+        "observation": out.perceived.as_ref().map(|p| p.observation.to_vec()),
+        "decision": out.perceived.as_ref().map(|p| &p.decision),
+        "localisation": out.perceived.as_ref().map(|p| p.localisation),
+        "image_points": out.image_points,
+        "error": out.error.as_ref().map(|e| format!("{e:?}")),
+        "rejected": out.rejected.iter().map(|r| format!("{r:?}")).collect::<Vec<_>>(),
+    })
+}
+
+/// Arguments of `hmmarl replay`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReplayArgs {
+    /// An MCAP recording of `hmmarl rehearse`.
+    pub file: PathBuf,
+}
+
+/// `hmmarl replay FILE.mcap`: rebuilds the controller the recording names, feeds it the
+/// recorded inputs tick by tick, and checks every output against the recorded one.
+pub fn replay(args: ReplayArgs) -> anyhow::Result<()> {
+    let record::Messages { messages, cut_off } = record::read(&args.file)?;
+    let file = args.file.display().to_string();
+    if let (true, Some(e)) = (messages.is_empty(), &cut_off) {
+        bail!("{file}: not an MCAP recording ({e})");
+    }
+    let config = messages
+        .iter()
+        .find(|(t, _, _)| t == "/config")
+        .map(|(_, _, v)| v.clone())
+        .with_context(|| format!("{file}: no /config message"))?;
+    if config["format"] != RECORDING_FORMAT {
+        bail!(
+            "{file}: /config format {} is not {RECORDING_FORMAT}",
+            config["format"]
+        );
+    }
+    let field = |k: &str| -> anyhow::Result<&Value> {
+        config
+            .get(k)
+            .with_context(|| format!("{file}: /config has no {k}"))
+    };
+    let str_field = |k: &str| -> anyhow::Result<String> {
+        field(k)?
+            .as_str()
+            .map(str::to_owned)
+            .with_context(|| format!("{file}: /config {k} is not a string"))
+    };
+    let task: Task = str_field("task")?.parse()?;
+    let seed = field("seed")?
+        .as_u64()
+        .with_context(|| format!("{file}: /config seed"))?;
+    let max_steps = field("max_steps")?
+        .as_u64()
+        .and_then(|m| u32::try_from(m).ok())
+        .with_context(|| format!("{file}: /config max_steps"))?;
+    let mode = match str_field("mode")?.as_str() {
+        "hm" => Mode::Hm,
+        "sa" => Mode::Sa,
+        m => bail!("{file}: /config mode {m:?}"),
+    };
+    let agents_dir = match str_field("agents")?.as_str() {
+        "built-in" => PathBuf::from(DEFAULT_AGENTS),
+        d => PathBuf::from(d),
+    };
+    if let Some(files) = field("agent_files_fnv1a64")?.as_object() {
+        for (name, hash) in files {
+            let path = agents_dir.join(format!("{name}.safetensors"));
+            let bytes =
+                std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+            if Some(format!("{:016x}", fnv1a(&bytes)).as_str()) != hash.as_str() {
+                bail!(
+                    "{}: not the policy the recording was made with (FNV-1a {hash})",
+                    path.display()
+                );
+            }
+        }
+    }
+    let robot = match str_field("robot")?.as_str() {
+        "built-in" => RobotModel::study_robot(),
+        p => RobotModel::load(Path::new(p))?,
+    };
+    let tree = super::eval::load_anatomy(&str_field("anatomy")?)?;
+    let mut options = EnvOptions::evaluation();
+    options.mode = mode;
+    options.limits.max_steps = max_steps;
+    let mut env = NavEnv::new(tree, options)?;
+    env.reset(task, seed)?;
+    let (mut controller, nan) = controller_for(&env, &robot, &agents_dir, task)?;
+    let inputs = messages.iter().filter(|(t, _, _)| t == "/tick/input");
+    let outputs = messages.iter().filter(|(t, _, _)| t == "/tick/output");
+    let mut ticks = 0usize;
+    for (k, ((_, _, i), (_, _, o))) in inputs.zip(outputs).enumerate() {
+        let bad = |what: &str| anyhow::anyhow!("{file}: tick {k}: {what}");
+        let frame = match &i["frame"] {
+            Value::Null => None,
+            f => Some(TrackedFrame {
+                capture_time_ns: f["capture_time_ns"]
+                    .as_u64()
+                    .ok_or_else(|| bad("frame time"))?,
+                sequence: f["sequence"]
+                    .as_u64()
+                    .ok_or_else(|| bad("frame sequence"))?,
+                new_publisher: f["new_publisher"]
+                    .as_bool()
+                    .ok_or_else(|| bad("new_publisher"))?,
+                valid: f["valid"].as_bool().ok_or_else(|| bad("frame validity"))?,
+                points_px: serde_json::from_value(f["points_px"].clone())
+                    .map_err(|_| bad("frame points"))?,
+            }),
+        };
+        let names = |key: &str| -> anyhow::Result<Vec<String>> {
+            serde_json::from_value(i[key].clone()).map_err(|_| bad(key))
+        };
+        let commands = names("commands")?
+            .iter()
+            .map(|c| parse_command(c).ok_or_else(|| bad(&format!("command {c:?}"))))
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let events = |key: &str| -> anyhow::Result<Vec<Event>> {
+            names(key)?
+                .iter()
+                .map(|e| parse_event(e).ok_or_else(|| bad(&format!("event {e:?}"))))
+                .collect()
+        };
+        for e in events("events_before")? {
+            controller.event(e);
+        }
+        nan.set(
+            i["nan_injected"]
+                .as_bool()
+                .ok_or_else(|| bad("nan_injected"))?,
+        );
+        let input = TickInput {
+            now_ns: i["now_ns"].as_u64().ok_or_else(|| bad("now_ns"))?,
+            frame: frame.as_ref(),
+            commands: &commands,
+            position: serde_json::from_value(i["position"].clone()).map_err(|_| bad("position"))?,
+            dt_s: i["dt_s"].as_f64().ok_or_else(|| bad("dt_s"))?,
+        };
+        let out = output_json(&controller.tick(&input));
+        let (want, got) = (o.to_string(), out.to_string());
+        if want != got {
+            bail!(
+                "{file}: tick {k}: the replayed output differs\n recorded: {want}\n replayed: {got}"
+            );
+        }
+        for e in events("events_after")? {
+            controller.event(e);
+        }
+        ticks += 1;
+    }
+    println!(
+        "{file}: replayed {ticks} ticks of {} seed {seed}: every output identical to the recording{}",
+        task.name(),
+        cut_off.map_or(String::new(), |e| format!(
+            " (the file is cut off after them: {e})"
+        ))
+    );
+    Ok(())
 }
 
 /// The arguments of `cargo run --release` with none: one real-time rehearsal with the defaults.

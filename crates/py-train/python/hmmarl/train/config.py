@@ -355,7 +355,9 @@ def from_dict(data: dict[str, Any], source: str = "<config>") -> Experiment:
             raise ConfigError(f"{source}: agents[{i}].handover_max_steps must be an integer >= 1")
         chains = a.get("handover_tasks", [])
         if not isinstance(chains, list) or not all(isinstance(c, str) for c in chains):
-            raise ConfigError(f"{source}: agents[{i}].handover_tasks must be an array of task names")
+            raise ConfigError(
+                f"{source}: agents[{i}].handover_tasks must be an array of task names"
+            )
         if chains and handover is None:
             raise ConfigError(f"{source}: agents[{i}].handover_tasks needs handover = DIR")
         allowed = HANDOVER_CHAINS.get(a["task"], ())

@@ -1,0 +1,168 @@
+//! MCAP recording of the control loop: every tick's inputs and outputs, the G-code sent, log
+//! lines, in an MCAP file that Foxglove opens with no set-up (JSON messages with JSON schemas;
+//! the log on Foxglove's `foxglove.Log` schema). Channels: `docs/rehearsal.md`.
+//!
+//! Chunked and flushed after every tick, so a file cut off by a crash holds every tick up to
+//! the last flush (readable by a streaming reader); a normal end, SIGINT included, writes the
+//! summary and footer.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use mcap::records::MessageHeader;
+use serde_json::{Value, json};
+
+/// Foxglove's `foxglove.Log` as a JSON schema.
+const LOG_SCHEMA: &str = r#"{"title":"foxglove.Log","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"level":{"type":"integer","description":"0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal"},"message":{"type":"string"},"name":{"type":"string"},"file":{"type":"string"},"line":{"type":"integer","minimum":0}}}"#;
+
+/// Topics and the titles of their schemas.
+pub const TOPICS: [(&str, &str); 5] = [
+    ("/config", "hmmarl.RehearsalConfig"),
+    ("/tick/input", "hmmarl.TickInput"),
+    ("/tick/output", "hmmarl.TickOutput"),
+    ("/gcode/sent", "hmmarl.GcodeLine"),
+    ("/log", "foxglove.Log"),
+];
+
+/// Log levels of `foxglove.Log`.
+pub const INFO: u8 = 2;
+/// Warning.
+pub const WARNING: u8 = 3;
+/// Error.
+pub const ERROR: u8 = 4;
+
+/// An open recording.
+pub struct Recorder {
+    writer: mcap::Writer<BufWriter<File>>,
+    channels: HashMap<&'static str, u16>,
+    sequence: u32,
+    path: PathBuf,
+}
+
+impl Recorder {
+    /// Creates `path` (and its folder) and writes the configuration as the first message.
+    pub fn create(path: &Path, config: &Value) -> anyhow::Result<Self> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("creating the recording folder {}", dir.display()))?;
+        }
+        let file = File::create(path)
+            .with_context(|| format!("creating the recording {}", path.display()))?;
+        let mut writer = mcap::WriteOptions::new()
+            .compression(None)
+            .profile("")
+            .library(concat!("hmmarl ", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(file))
+            .with_context(|| format!("writing {}", path.display()))?;
+        let mut channels = HashMap::new();
+        for (topic, title) in TOPICS {
+            let schema = if title == "foxglove.Log" {
+                LOG_SCHEMA.to_owned()
+            } else {
+                json!({"title": title, "type": "object"}).to_string()
+            };
+            let sid = writer.add_schema(title, "jsonschema", schema.as_bytes())?;
+            let cid = writer.add_channel(sid, topic, "json", &BTreeMap::new())?;
+            channels.insert(topic, cid);
+        }
+        let mut r = Self {
+            writer,
+            channels,
+            sequence: 0,
+            path: path.to_owned(),
+        };
+        r.write("/config", 0, config)?;
+        r.flush()?;
+        Ok(r)
+    }
+
+    /// One message on `topic` at `time_ns` (the loop's clock).
+    pub fn write(&mut self, topic: &str, time_ns: u64, value: &Value) -> anyhow::Result<()> {
+        let channel_id = *self
+            .channels
+            .get(topic)
+            .with_context(|| format!("no channel {topic}"))?;
+        self.sequence += 1;
+        let data = serde_json::to_vec(value)?;
+        self.writer.write_to_known_channel(
+            &MessageHeader {
+                channel_id,
+                sequence: self.sequence,
+                log_time: time_ns,
+                publish_time: time_ns,
+            },
+            &data,
+        )?;
+        Ok(())
+    }
+
+    /// A `foxglove.Log` line.
+    pub fn log(&mut self, time_ns: u64, level: u8, message: &str) -> anyhow::Result<()> {
+        let v = json!({
+            "timestamp": {"sec": time_ns / 1_000_000_000, "nsec": time_ns % 1_000_000_000},
+            "level": level,
+            "message": message,
+            "name": "hmmarl",
+            "file": "",
+            "line": 0,
+        });
+        self.write("/log", time_ns, &v)
+    }
+
+    /// Ends the current chunk and flushes it to the file.
+    pub fn flush(&mut self) -> anyhow::Result<()> {
+        self.writer.flush()?;
+        Ok(())
+    }
+
+    /// Writes the summary and the footer.
+    pub fn finish(mut self) -> anyhow::Result<PathBuf> {
+        self.writer
+            .finish()
+            .with_context(|| format!("finishing {}", self.path.display()))?;
+        Ok(self.path)
+    }
+}
+
+/// A recording's messages.
+pub struct Messages {
+    /// (topic, log time, JSON), in order.
+    pub messages: Vec<(String, u64, Value)>,
+    /// Why reading stopped before the end, for a file cut off (a crash): the messages before
+    /// the damage are kept.
+    pub cut_off: Option<String>,
+}
+
+/// The messages of a recording, in order, up to the end or to the first damaged record.
+pub fn read(path: &Path) -> anyhow::Result<Messages> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut out = Vec::new();
+    let mut cut_off = None;
+    for m in mcap::MessageStream::new(&bytes)
+        .with_context(|| format!("{}: not an MCAP file", path.display()))?
+    {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => {
+                cut_off = Some(e.to_string());
+                break;
+            }
+        };
+        let v: Value = serde_json::from_slice(&m.data).with_context(|| {
+            format!(
+                "{}: message {} on {} is not JSON",
+                path.display(),
+                m.sequence,
+                m.channel.topic
+            )
+        })?;
+        out.push((m.channel.topic.clone(), m.log_time, v));
+    }
+    Ok(Messages {
+        messages: out,
+        cut_off,
+    })
+}
