@@ -33,6 +33,8 @@ enum Command {
     Rehearse(cli::rehearse::Args),
     /// Re-run a rehearsal's recording (MCAP) through the controller and check every output.
     Replay(cli::rehearse::ReplayArgs),
+    /// What the binary carries built in (policies, robot model, anatomies, device sets).
+    Assets(cli::assets::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -56,6 +58,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(args) => cli::eval::run(args),
         Command::Rehearse(args) => cli::rehearse::run(args),
         Command::Replay(args) => cli::rehearse::replay(args),
+        Command::Assets(args) => cli::assets::run(args),
     })
 }
 

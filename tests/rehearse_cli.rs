@@ -326,6 +326,24 @@ fn the_binary_alone_rehearses_on_its_built_in_agents() {
         "{}",
         text(&out)
     );
+    // What it carries, listed there.
+    let out = Command::new(&bin)
+        .args(["assets", "list", "--json"])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    let assets: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let names: Vec<&str> = assets["policies"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["A1", "A2R", "A2L", "A3R", "A3L"]);
+    assert_eq!(assets["robot"]["name"], "study-robot");
+    assert_eq!(assets["anatomies"].as_array().unwrap().len(), 11);
+    assert_eq!(assets["devices"], serde_json::json!(["realistic", "paper"]));
     // The built-in copy is used only for the default directory: another missing one is an error.
     let out = Command::new(&bin)
         .args(["rehearse", "--fast", "--agents", "nowhere"])

@@ -1,5 +1,6 @@
 //! Subcommand groups of the `hmmarl` binary, one module each.
 
+pub mod assets;
 pub mod eval;
 pub mod policy;
 pub mod record;

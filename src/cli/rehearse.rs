@@ -393,6 +393,17 @@ const EMBEDDED_AGENTS: [(&str, &[u8]); 5] = [
     ),
 ];
 
+/// The built-in policies: (sub-task, safetensors bytes).
+pub fn embedded_policies() -> &'static [(&'static str, &'static [u8])] {
+    &EMBEDDED_AGENTS
+}
+
+/// The rehearsal camera's homography (image mm -> tracker px), row by row.
+pub fn camera_homography_rows() -> [[f64; 3]; 3] {
+    let h = camera_homography();
+    std::array::from_fn(|r| std::array::from_fn(|c| h[(r, c)]))
+}
+
 fn embedded_agent(name: &str) -> anyhow::Result<Box<dyn Agent>> {
     let (_, bytes) = EMBEDDED_AGENTS
         .iter()
