@@ -34,7 +34,8 @@ enum Command {
     /// Re-run a rehearsal's recording (MCAP) through the controller and check every output.
     Replay(cli::rehearse::ReplayArgs),
     /// What the binary carries built in (policies, robot model, anatomies, device sets).
-    Assets(cli::assets::Args),
+    #[command(subcommand)]
+    Assets(cli::assets::Command),
 }
 
 fn main() -> std::process::ExitCode {

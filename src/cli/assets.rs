@@ -8,15 +8,9 @@
 use clap::Subcommand;
 use serde_json::json;
 
-/// Arguments of `hmmarl assets`.
-#[derive(Debug, clap::Args)]
-pub struct Args {
-    #[command(subcommand)]
-    command: Command,
-}
-
+/// `hmmarl assets` subcommands.
 #[derive(Debug, Subcommand)]
-enum Command {
+pub enum Command {
     /// List the built-in assets.
     List {
         /// Print JSON.
@@ -26,8 +20,8 @@ enum Command {
 }
 
 /// Runs `hmmarl assets`.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let Command::List { json: as_json } = args.command;
+pub fn run(command: Command) -> anyhow::Result<()> {
+    let Command::List { json: as_json } = command;
     let mut policies = Vec::new();
     for (name, bytes) in super::rehearse::embedded_policies() {
         let policy = policy_runtime::Policy::from_bytes(bytes)
