@@ -22,7 +22,7 @@ use anyhow::{Context, bail};
 use control::{
     ActionScale, Autonomy, Calibration, Command, CommandStage, Commanded, Controller, Event, Fault,
     HoldCause, PolicyAgent, Route, SafetyFilter, SafetyLimits, State, TickInput, TrackedFrame,
-    TrackerGate, Unused,
+    TrackerGate,
 };
 use gcode::transport::spawn_memory_sim;
 use gcode::{Axis, Driver, DriverConfig, DriverError, RobotModel, SimConfig, StepCommand};
@@ -421,24 +421,13 @@ fn agents(dir: &Path, mode: Mode, task: Task) -> anyhow::Result<Hierarchy<Box<dy
     if !dir.is_dir() && !embedded {
         bail!("--agents {}: not a directory", dir.display());
     }
-    let list: Vec<Box<dyn Agent>> = match mode {
-        Mode::Hm => SubTask::ALL
-            .iter()
-            .map(|s| -> anyhow::Result<Box<dyn Agent>> {
-                Ok(if task.stages().contains(s) {
-                    if embedded {
-                        embedded_agent(s.name())?
-                    } else {
-                        Box::new(PolicyAgent::load(dir, s.name())?)
-                    }
-                } else {
-                    Box::new(Unused(s.name()))
-                })
-            })
-            .collect::<anyhow::Result<_>>()?,
-        Mode::Sa => vec![Box::new(PolicyAgent::load(dir, task.name())?)],
-    };
-    Ok(Hierarchy::new(list))
+    nav_env::eval::agents_for(mode, task, |name| -> anyhow::Result<Box<dyn Agent>> {
+        if embedded {
+            embedded_agent(name)
+        } else {
+            Ok(Box::new(PolicyAgent::load(dir, name)?))
+        }
+    })
 }
 
 /// Axis positions of the patient's devices (mm, deg), in `Axis::ALL` order.
@@ -802,11 +791,6 @@ fn episode(
             .fold(0.0, f64::max)
     });
     let g1 = |t: &str| t.starts_with("G1 ");
-    let lines_sent = driver.journal()[handshake_lines..]
-        .iter()
-        .filter(|t| g1(t))
-        .count();
-    let lines_executed = handle.with(|m| m.log().executed.iter().filter(|e| g1(&e.text)).count());
     let sent: Vec<String> = driver.journal()[handshake_lines..]
         .iter()
         .filter(|t| g1(t))
@@ -862,8 +846,8 @@ fn episode(
         left_running_at,
         quick_stop_at,
         moved_after_stop_mm,
-        lines_sent,
-        lines_executed,
+        lines_sent: sent.len(),
+        lines_executed: executed.len(),
         link_failure,
     })
 }
@@ -934,10 +918,6 @@ fn fnv1a(bytes: &[u8]) -> u64 {
     })
 }
 
-fn command_name(c: Command) -> String {
-    format!("{c:?}")
-}
-
 fn parse_command(s: &str) -> Option<Command> {
     Some(match s {
         "Start" => Command::Start,
@@ -976,7 +956,7 @@ fn input_json(input: &TickInput<'_>, nan: bool, before: &[Event], after: &[Event
             "valid": f.valid,
             "points_px": f.points_px,
         })),
-        "commands": input.commands.iter().map(|&c| command_name(c)).collect::<Vec<_>>(),
+        "commands": input.commands.iter().map(|c| format!("{c:?}")).collect::<Vec<_>>(),
         "position": input.position,
         "dt_s": input.dt_s,
         "nan_injected": nan,

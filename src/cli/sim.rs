@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use rod_sim::scenarios;
-use rod_sim::{Action, CArm, DeviceAction, DeviceId, DeviceSet, SimParams, Simulator, TubeNetwork};
+use rod_sim::{Action, CArm, DeviceId, DeviceSet, SimParams, Simulator, TubeNetwork};
 use vessel_tree::VesselTree;
 
 /// Arguments of `hmmarl sim`.
@@ -131,16 +131,7 @@ fn parse_actions(text: &str, file: &str) -> Result<Vec<Action>> {
                     )
                 })?;
         }
-        out.push(Action {
-            guidewire: DeviceAction {
-                translation_mm_s: v[0],
-                rotation_deg_s: v[1],
-            },
-            catheter: DeviceAction {
-                translation_mm_s: v[2],
-                rotation_deg_s: v[3],
-            },
-        });
+        out.push(Action::from_speeds(v));
     }
     Ok(out)
 }

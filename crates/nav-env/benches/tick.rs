@@ -17,12 +17,12 @@ use std::time::Instant;
 
 use control::{
     ActionScale, Autonomy, Calibration, Command, CommandStage, Controller, PolicyAgent, Route,
-    SafetyFilter, SafetyLimits, TickInput, TrackedFrame, TrackerGate, Unused,
+    SafetyFilter, SafetyLimits, TickInput, TrackedFrame, TrackerGate,
 };
 use gcode::{MotionPlanner, RobotModel, StepCommand};
-use nav_env::{EnvOptions, Mode, NavEnv, SubTask, Task};
+use nav_env::{EnvOptions, Mode, NavEnv, Task};
 use rod_sim::DeviceId;
-use tsm::{Agent, Hierarchy};
+use tsm::Agent;
 use vessel_tree::generator::{find_preset, generate_preset};
 
 const TICKS: usize = 10_000;
@@ -56,20 +56,14 @@ fn main() {
     let (mut episodes, mut moves) = (0u64, 0u64);
     while times.len() < TICKS {
         env.reset(task, episodes).expect("reset");
-        let agents: Vec<Box<dyn Agent>> = SubTask::ALL
-            .iter()
-            .map(|s| -> Box<dyn Agent> {
-                if task.stages().contains(s) {
-                    Box::new(PolicyAgent::load(Path::new(&policies), s.name()).expect("policy"))
-                } else {
-                    Box::new(Unused(s.name()))
-                }
-            })
-            .collect();
+        let agents = nav_env::eval::agents_for(Mode::Hm, task, |name| {
+            PolicyAgent::load(Path::new(&policies), name).map(|a| Box::new(a) as Box<dyn Agent>)
+        })
+        .expect("policy");
         let route = Route {
             name: task.name().to_owned(),
             perception: env.perception().unwrap().clone(),
-            agents: Hierarchy::new(agents),
+            agents,
             start: env.start_node(),
         };
         let stage = CommandStage::new(scale, SafetyFilter::new(limits).unwrap(), 10.0).unwrap();

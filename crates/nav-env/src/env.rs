@@ -14,8 +14,7 @@ use nalgebra::{Point3, Vector3};
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rod_sim::{
-    Action, CArm, DeviceAction, DeviceId, DeviceSet, SimParams, SimState, Simulator, SolveStatus,
-    TubeNetwork, V3,
+    Action, CArm, DeviceId, DeviceSet, SimParams, SimState, Simulator, SolveStatus, TubeNetwork, V3,
 };
 use serde::{Deserialize, Serialize};
 use tsm::{
@@ -319,17 +318,7 @@ impl Tracker {
 /// actions become speeds); `None` when a component is not finite.
 pub fn simulator_action(params: &SimParams, action: &[f32; 4]) -> Option<Action> {
     let scale = ActionScale::simulator(params.max_translation_mm_s, params.max_rotation_deg_s);
-    let v = scale.to_speeds_clamped(action)?;
-    Some(Action {
-        guidewire: DeviceAction {
-            translation_mm_s: v[0],
-            rotation_deg_s: v[1],
-        },
-        catheter: DeviceAction {
-            translation_mm_s: v[2],
-            rotation_deg_s: v[3],
-        },
-    })
+    scale.to_speeds_clamped(action).map(Action::from_speeds)
 }
 
 /// The C-arm as the perception's projection (a named type: the episode stores it, and a
@@ -827,7 +816,7 @@ impl NavEnv {
         let mut failure = None;
         let command = simulator_action(e.sim.params(), action).unwrap_or_else(|| {
             failure = Some(Failure::Agent);
-            simulator_action(e.sim.params(), &[0.0; 4]).expect("zeros are finite")
+            Action::default()
         });
         let report = e.sim.step(&command);
         e.steps += 1;

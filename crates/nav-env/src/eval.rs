@@ -250,6 +250,31 @@ impl Evaluation {
     }
 }
 
+/// The agents of `task` in the order its plan indexes them, each loaded by `load(name)`: in
+/// HM mode one per sub-task (only the task's stages are loaded, the others are placeholders
+/// that are never asked to act), in SA mode the task's own agent. The evaluator, the rehearsal
+/// and the robot loop build their hierarchies here.
+pub fn agents_for<E>(
+    mode: Mode,
+    task: Task,
+    mut load: impl FnMut(&'static str) -> Result<Box<dyn Agent>, E>,
+) -> Result<Hierarchy<Box<dyn Agent>>, E> {
+    let list = match mode {
+        Mode::Hm => SubTask::ALL
+            .iter()
+            .map(|s| {
+                if task.stages().contains(s) {
+                    load(s.name())
+                } else {
+                    Ok(Box::new(Unused(s.name())) as Box<dyn Agent>)
+                }
+            })
+            .collect::<Result<_, _>>()?,
+        Mode::Sa => vec![load(task.name())?],
+    };
+    Ok(Hierarchy::new(list))
+}
+
 /// The expert, or the agents of one task loaded from a directory.
 enum Driver {
     // Boxed: the expert's scan state makes it ten times the size of the agents' variant.
@@ -273,22 +298,7 @@ impl Driver {
             })?;
             Ok(Box::new(agent))
         };
-        let list: Vec<Box<dyn Agent>> = match mode {
-            // Indexed by sub-task (the plan's agent index); only the task's stages are loaded,
-            // the others are placeholders that are never asked to act.
-            Mode::Hm => SubTask::ALL
-                .iter()
-                .map(|s| {
-                    if task.stages().contains(s) {
-                        load(s.name())
-                    } else {
-                        Ok(Box::new(Unused(s.name())) as Box<dyn Agent>)
-                    }
-                })
-                .collect::<Result<_, _>>()?,
-            Mode::Sa => vec![load(task.name())?],
-        };
-        Ok(Self::Agents(Hierarchy::new(list)))
+        Ok(Self::Agents(agents_for(mode, task, load)?))
     }
 
     fn run(&mut self, env: &mut NavEnv, task: Task, seed: u64) -> Result<EpisodeRecord, NavError> {

@@ -9,7 +9,7 @@ use std::path::Path;
 use control::{
     ActionScale, Autonomy, Calibration, Command, CommandStage, Commanded, Controller, Ending,
     Event, Fault, HoldCause, HoldReason, PolicyAgent, Route, SafetyFilter, SafetyLimits, State,
-    TickInput, TickOutput, TrackedFrame, TrackerGate, Unused,
+    TickInput, TickOutput, TrackedFrame, TrackerGate,
 };
 use nalgebra::Matrix3;
 use nav_env::{CArmProjection, EnvOptions, Mode, NavEnv, SubTask, Task};
@@ -33,18 +33,10 @@ const POSITION: [f64; 4] = [300.0, 0.0, 300.0, 0.0];
 
 /// The shipped HM-MARL-1 agents of `task`, indexed by sub-task.
 fn agents(task: Task) -> Hierarchy<Box<dyn Agent>> {
-    Hierarchy::new(
-        SubTask::ALL
-            .iter()
-            .map(|s| -> Box<dyn Agent> {
-                if task.stages().contains(s) {
-                    Box::new(PolicyAgent::load(Path::new(POLICIES), s.name()).unwrap())
-                } else {
-                    Box::new(Unused(s.name()))
-                }
-            })
-            .collect(),
-    )
+    nav_env::eval::agents_for(Mode::Hm, task, |name| {
+        PolicyAgent::load(Path::new(POLICIES), name).map(|a| Box::new(a) as Box<dyn Agent>)
+    })
+    .unwrap()
 }
 
 fn env() -> NavEnv {

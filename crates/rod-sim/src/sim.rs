@@ -38,6 +38,21 @@ pub struct Action {
 }
 
 impl Action {
+    /// The command from four speeds in the agents' order: wire mm/s, wire deg/s, catheter
+    /// mm/s, catheter deg/s.
+    pub fn from_speeds(v: [f64; 4]) -> Self {
+        Self {
+            guidewire: DeviceAction {
+                translation_mm_s: v[0],
+                rotation_deg_s: v[1],
+            },
+            catheter: DeviceAction {
+                translation_mm_s: v[2],
+                rotation_deg_s: v[3],
+            },
+        }
+    }
+
     /// Command of one device.
     pub fn get(&self, id: DeviceId) -> DeviceAction {
         match id {
