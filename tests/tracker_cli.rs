@@ -156,8 +156,11 @@ fn operator_commands_reach_the_controller() {
         .acknowledging()
         .unwrap();
         for (i, (arg, kind)) in [
+            ("start", CommandKind::Start),
             ("pause", CommandKind::Pause),
             ("resume", CommandKind::Resume),
+            ("retract", CommandKind::Retract),
+            ("heartbeat", CommandKind::Heartbeat),
             ("abort", CommandKind::Abort),
         ]
         .into_iter()

@@ -79,6 +79,8 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         "device sets: {} (--devices FILE overrides)",
         rod_sim::device::PRESETS.join(", ")
     );
-    println!("rehearsal camera: 3.2 px/mm, y down, isocentre at (640, 512) px");
+    println!(
+        "rehearsal camera: 3.2 px/mm, y down, isocentre at (1024, 768) px of a 2048 x 3072 frame"
+    );
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! Subcommand groups of the `hmmarl` binary, one module each.
 
 pub mod assets;
+pub mod control_loop;
 pub mod eval;
 pub mod policy;
 pub mod record;

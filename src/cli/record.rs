@@ -18,12 +18,34 @@ use serde_json::{Value, json};
 /// Foxglove's `foxglove.Log` as a JSON schema.
 const LOG_SCHEMA: &str = r#"{"title":"foxglove.Log","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"level":{"type":"integer","description":"0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal"},"message":{"type":"string"},"name":{"type":"string"},"file":{"type":"string"},"line":{"type":"integer","minimum":0}}}"#;
 
+/// The parts of Foxglove's JSON schemas the recording uses (`foxglove/schemas`, jsonschema
+/// folder): Foxglove picks the panel by the schema's name; the properties document the fields.
+const TIME: &str = r#"{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}}"#;
+const COLOR: &str = r#"{"type":"object","properties":{"r":{"type":"number"},"g":{"type":"number"},"b":{"type":"number"},"a":{"type":"number"}}}"#;
+
+fn image_annotations_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.ImageAnnotations","type":"object","properties":{{"circles":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME},"position":{{"type":"object","properties":{{"x":{{"type":"number"}},"y":{{"type":"number"}}}}}},"diameter":{{"type":"number"}},"thickness":{{"type":"number"}},"fill_color":{COLOR},"outline_color":{COLOR}}}}}}},"points":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME},"type":{{"type":"integer","description":"0 unknown, 1 points, 2 line loop, 3 line strip, 4 line list"}},"points":{{"type":"array","items":{{"type":"object","properties":{{"x":{{"type":"number"}},"y":{{"type":"number"}}}}}}}},"outline_color":{COLOR},"outline_colors":{{"type":"array","items":{COLOR}}},"fill_color":{COLOR},"thickness":{{"type":"number"}}}}}}}},"texts":{{"type":"array","items":{{"type":"object"}}}}}}}}"#
+    )
+}
+
+fn scene_update_schema() -> String {
+    let vec3 = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#;
+    format!(
+        r#"{{"title":"foxglove.SceneUpdate","type":"object","properties":{{"deletions":{{"type":"array","items":{{"type":"object"}}}},"entities":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME},"frame_id":{{"type":"string"}},"id":{{"type":"string"}},"lifetime":{TIME},"frame_locked":{{"type":"boolean"}},"metadata":{{"type":"array","items":{{"type":"object","properties":{{"key":{{"type":"string"}},"value":{{"type":"string"}}}}}}}},"lines":{{"type":"array","items":{{"type":"object","properties":{{"type":{{"type":"integer","description":"0 line strip, 1 line loop, 2 line list"}},"pose":{{"type":"object","properties":{{"position":{vec3},"orientation":{{"type":"object","properties":{{"x":{{"type":"number"}},"y":{{"type":"number"}},"z":{{"type":"number"}},"w":{{"type":"number"}}}}}}}}}},"thickness":{{"type":"number"}},"scale_invariant":{{"type":"boolean"}},"points":{{"type":"array","items":{vec3}}},"color":{COLOR},"colors":{{"type":"array","items":{COLOR}}},"indices":{{"type":"array","items":{{"type":"integer"}}}}}}}}}}}}}}}}}}}}"#
+    )
+}
+
 /// Topics and the titles of their schemas.
-pub const TOPICS: [(&str, &str); 5] = [
+pub const TOPICS: [(&str, &str); 9] = [
     ("/config", "hmmarl.RehearsalConfig"),
     ("/tick/input", "hmmarl.TickInput"),
     ("/tick/output", "hmmarl.TickOutput"),
     ("/gcode/sent", "hmmarl.GcodeLine"),
+    ("/gcode/reply", "hmmarl.GcodeReply"),
+    ("/status", "hmmarl.ControllerStatus"),
+    ("/camera/annotations", "foxglove.ImageAnnotations"),
+    ("/scene", "foxglove.SceneUpdate"),
     ("/log", "foxglove.Log"),
 ];
 
@@ -59,10 +81,11 @@ impl Recorder {
             .with_context(|| format!("writing {}", path.display()))?;
         let mut channels = HashMap::new();
         for (topic, title) in TOPICS {
-            let schema = if title == "foxglove.Log" {
-                LOG_SCHEMA.to_owned()
-            } else {
-                json!({"title": title, "type": "object"}).to_string()
+            let schema = match title {
+                "foxglove.Log" => LOG_SCHEMA.to_owned(),
+                "foxglove.ImageAnnotations" => image_annotations_schema(),
+                "foxglove.SceneUpdate" => scene_update_schema(),
+                _ => json!({"title": title, "type": "object"}).to_string(),
             };
             let sid = writer.add_schema(title, "jsonschema", schema.as_bytes())?;
             let cid = writer.add_channel(sid, topic, "json", &BTreeMap::new())?;
@@ -102,7 +125,7 @@ impl Recorder {
     /// A `foxglove.Log` line.
     pub fn log(&mut self, time_ns: u64, level: u8, message: &str) -> anyhow::Result<()> {
         let v = json!({
-            "timestamp": {"sec": time_ns / 1_000_000_000, "nsec": time_ns % 1_000_000_000},
+            "timestamp": Self::time(time_ns),
             "level": level,
             "message": message,
             "name": "hmmarl",
@@ -110,6 +133,11 @@ impl Recorder {
             "line": 0,
         });
         self.write("/log", time_ns, &v)
+    }
+
+    /// Foxglove time of a loop time, ns.
+    pub fn time(time_ns: u64) -> Value {
+        json!({"sec": time_ns / 1_000_000_000, "nsec": time_ns % 1_000_000_000})
     }
 
     /// Ends the current chunk and flushes it to the file.

@@ -20,17 +20,22 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use control::{
-    ActionScale, Autonomy, Calibration, Command, CommandStage, Commanded, Controller, Event, Fault,
-    HoldCause, PolicyAgent, Route, SafetyFilter, SafetyLimits, State, TickInput, TrackedFrame,
-    TrackerGate,
+    ActionScale, Autonomy, Calibration, Command, CommandStage, Controller, Event, Fault,
+    PolicyAgent, Route, SafetyFilter, SafetyLimits, State, TickInput, TrackedFrame, TrackerGate,
 };
-use gcode::transport::spawn_memory_sim;
-use gcode::{Axis, Driver, DriverConfig, DriverError, RobotModel, SimConfig, StepCommand};
+use gcode::transport::{open_serial, spawn_memory_sim, spawn_pty_sim};
+use gcode::{Axis, Driver, DriverConfig, RobotModel, SimConfig};
+use tracker_ipc::transport::{OperatorPublisher, StatusSubscriber, TipPublisher};
+use tracker_ipc::{CommandKind, Delivery, IpcSettings, Operator, TrackedTip, ipc};
+
+use super::control_loop::{
+    ControlLoop, IpcInputs, LoopController, Tracked, output_json, status_json,
+};
 use nalgebra::Matrix3;
-use nav_env::{CArmProjection, EnvOptions, EpisodeRecord, Mode, NavEnv, SubTask, Task, metrics};
+use nav_env::{EnvOptions, EpisodeRecord, Mode, NavEnv, SubTask, Task, metrics};
 use serde_json::{Value, json};
 
-use super::record::{self, ERROR, INFO, Recorder, WARNING};
+use super::record::{self, Recorder, WARNING};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -111,6 +116,11 @@ pub struct Args {
     /// No live status line.
     #[arg(long)]
     pub quiet: bool,
+    /// How the bench is wired to the loop: `bench` (the board on a pty, the camera, the
+    /// operator and the status over iceoryx2, as `hmmarl run` on the robot PC) or `memory`
+    /// (in-process).
+    #[arg(long, value_enum, default_value = "bench")]
+    pub link: Link,
     /// Also write the judge's JSON report (the format of `hmmarl eval --json`) to this file.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -186,9 +196,10 @@ impl Agent for Faulty {
 }
 
 /// The virtual camera's calibration: image mm -> tracker px, 3.2 px/mm, y down, the isocentre
-/// at the centre of a 1280 x 1024 frame (the controller is given its inverse).
+/// at (1024, 768) px of a 2048 x 3072 frame, which holds the whole route from the femoral
+/// access to the carotids (the controller is given its inverse).
 fn camera_homography() -> Matrix3<f64> {
-    Matrix3::new(3.2, 0.0, 640.0, 0.0, -3.2, 512.0, 0.0, 0.0, 1.0)
+    Matrix3::new(3.2, 0.0, 1024.0, 0.0, -3.2, 768.0, 0.0, 0.0, 1.0)
 }
 
 /// How one rehearsal episode ended, beside the judge's record.
@@ -465,9 +476,6 @@ fn percentiles(mut v: Vec<f64>) -> [f64; 3] {
     [at(50.0), at(99.0), v[v.len() - 1]]
 }
 
-/// The rehearsal's controller type.
-type BenchController = Controller<CArmProjection, Box<dyn Agent>>;
-
 /// The controller of a rehearsal (and of its replay): the episode's perception, the agents
 /// (each wrapped so that a fault injection can turn its action NaN), the camera's inverse
 /// calibration, the robot's limits.
@@ -476,7 +484,8 @@ fn controller_for(
     robot: &RobotModel,
     agents_dir: &Path,
     task: Task,
-) -> anyhow::Result<(BenchController, Rc<Cell<bool>>)> {
+    calibration: Option<Matrix3<f64>>,
+) -> anyhow::Result<(LoopController, Rc<Cell<bool>>)> {
     let p = env.options().sim;
     let scale = ActionScale::for_robot(p.max_translation_mm_s, p.max_rotation_deg_s, robot);
     let lengths = [
@@ -490,11 +499,12 @@ fn controller_for(
         10.0,
     )
     .map_err(anyhow::Error::msg)?;
-    let to_image = Calibration::from_matrix(
-        camera_homography()
+    let to_image = Calibration::from_matrix(match calibration {
+        Some(h) => h,
+        None => camera_homography()
             .try_inverse()
             .context("camera homography")?,
-    )?;
+    })?;
     let nan = Rc::new(Cell::new(false));
     let agents = Hierarchy::new(
         agents(agents_dir, env.options().mode, task)?
@@ -524,10 +534,167 @@ fn controller_for(
     Ok((controller, nan))
 }
 
-/// Board silence: lines in flight and no `ok` for two control periods (of the loop's clock),
-/// and at least this long of wall time (a Marlin board acks a buffered line within
-/// milliseconds; the floor keeps an accelerated clock from calling scheduling jitter silence).
-const SILENCE_FLOOR: Duration = Duration::from_millis(25);
+/// How the bench reaches the loop: the board over a pseudo-terminal or an in-memory port, the
+/// camera and the operator over iceoryx2 or handed over in-process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Link {
+    /// As on the bench: the board on a pty opened as a serial port; camera frames, operator
+    /// commands and the controller status over iceoryx2 (an isolated domain of this process).
+    Bench,
+    /// In-process: an in-memory serial port, frames and commands handed to the loop directly.
+    Memory,
+}
+
+/// The bench's iceoryx2 side: the virtual camera and the operator publish, the loop subscribes
+/// (through `control_loop::IpcInputs`, as `hmmarl run` does); an isolated domain removed at
+/// the end.
+struct BenchIpc {
+    camera: TipPublisher<ipc::Service>,
+    operator: OperatorPublisher<ipc::Service>,
+    inputs: IpcInputs,
+    status: StatusSubscriber<ipc::Service>,
+    settings: IpcSettings,
+    operator_sequence: u64,
+}
+
+impl BenchIpc {
+    fn open(seed: u64) -> anyhow::Result<Self> {
+        let tag = format!("{}_{seed}", std::process::id());
+        // Short: iceoryx2 puts Unix sockets under the root (108-byte path limit).
+        let root = std::env::temp_dir().join(format!("hmmarl-rh-{tag}"));
+        let settings = IpcSettings::isolated(&format!("hmmarl_rh_{tag}_"), &root);
+        let inputs = IpcInputs::open(&settings)?;
+        let camera = TipPublisher::<ipc::Service>::new(&settings, &settings.tip_service)?;
+        let operator =
+            OperatorPublisher::<ipc::Service>::new(&settings, &settings.operator_service)?;
+        let status = StatusSubscriber::<ipc::Service>::new(
+            &settings,
+            &settings.status_service,
+            Duration::from_secs(3600),
+        )?;
+        Ok(Self {
+            camera,
+            operator,
+            inputs,
+            status,
+            settings,
+            operator_sequence: 0,
+        })
+    }
+
+    fn send_operator(&mut self, c: Command) -> anyhow::Result<()> {
+        let kind = match c {
+            Command::Start => CommandKind::Start,
+            Command::Pause => CommandKind::Pause,
+            Command::Resume => CommandKind::Resume,
+            Command::Retract => CommandKind::Retract,
+            Command::Abort => CommandKind::Abort,
+            Command::Heartbeat => CommandKind::Heartbeat,
+            Command::Select(_) => bail!("the bench's operator does not select tasks"),
+        };
+        self.operator_sequence += 1;
+        self.operator.publish(&Operator {
+            sequence: self.operator_sequence,
+            issue_time_ns: tracker_ipc::now_ns(),
+            kind,
+            override_velocity: [0.0; 4],
+        })?;
+        Ok(())
+    }
+
+    fn close(self) {
+        let settings = self.settings.clone();
+        drop(self);
+        let _ = settings.remove_domain_segment();
+        let _ = std::fs::remove_dir_all(&settings.root_path);
+    }
+}
+
+/// The virtual camera's frame size, px (the published sample's image bounds).
+const FRAME_PX: [f32; 2] = [2048.0, 3072.0];
+
+/// The camera's sample of the tracked points (tracker px): the guidewire's points as far as
+/// they lie inside the frame (a tracker cannot report what it does not see), none when
+/// `invalid`.
+fn camera_sample(sequence: u64, t_ns: u64, px: &[[f64; 2]; 3], invalid: bool) -> TrackedTip {
+    let mut seen = Vec::new();
+    if !invalid {
+        for p in px {
+            let q = [p[0] as f32, p[1] as f32];
+            if !(q.iter().all(|v| v.is_finite())
+                && (0.0..=FRAME_PX[0]).contains(&q[0])
+                && (0.0..=FRAME_PX[1]).contains(&q[1]))
+            {
+                break;
+            }
+            seen.push(q);
+        }
+    }
+    let confidence = if seen.is_empty() { 0.0 } else { 1.0 };
+    TrackedTip {
+        sequence,
+        capture_time_ns: t_ns,
+        source: tracker_ipc::Source::Simulation,
+        image_size_mm: FRAME_PX,
+        guidewire: tracker_ipc::DevicePoints::new(&seen, confidence).unwrap_or_default(),
+        catheter: tracker_ipc::DevicePoints::default(),
+    }
+}
+
+/// The loop clock's origin: the rehearsal's time stamps start here (tracker time stamps must
+/// not be 0).
+const CLOCK_ORIGIN_NS: u64 = 1_000_000_000;
+
+/// The 3-D truth of a period as a Foxglove scene: the devices' centerlines (and, at the first
+/// period, the vessel tree's, kept for the whole recording).
+fn scene_json(env: &NavEnv, t_ns: u64, with_tree: bool) -> anyhow::Result<Value> {
+    let sim = env.simulator().context("no episode")?;
+    let t = Recorder::time(t_ns);
+    let pose = json!({"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                      "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}});
+    let line = |pts: Vec<Value>, color: Value, thickness: f64| {
+        json!({"type": 0, "pose": pose, "thickness": thickness, "scale_invariant": false,
+               "points": pts, "color": color, "colors": [], "indices": []})
+    };
+    let device = |id: DeviceId, color: Value| {
+        let pts = sim
+            .device_nodes(id)
+            .iter()
+            .map(|p| json!({"x": p.x, "y": p.y, "z": p.z}))
+            .collect();
+        line(pts, color, 0.6)
+    };
+    let mut entities = vec![json!({
+        "timestamp": t, "frame_id": "patient", "id": "devices",
+        "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": false, "metadata": [],
+        "lines": [
+            device(DeviceId::Guidewire, json!({"r": 0.1, "g": 0.6, "b": 1.0, "a": 1.0})),
+            device(DeviceId::Catheter, json!({"r": 1.0, "g": 0.5, "b": 0.1, "a": 1.0})),
+        ],
+    })];
+    if with_tree {
+        let lines: Vec<Value> = env
+            .tree()
+            .branches()
+            .iter()
+            .map(|b| {
+                let pts = b
+                    .points_mm
+                    .iter()
+                    .map(|p| json!({"x": p.x, "y": p.y, "z": p.z}))
+                    .collect();
+                line(pts, json!({"r": 0.8, "g": 0.2, "b": 0.2, "a": 0.6}), 1.0)
+            })
+            .collect();
+        entities.push(json!({
+            "timestamp": t, "frame_id": "patient", "id": "vessel-tree",
+            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": true,
+            "metadata": [{"key": "anatomy", "value": env.anatomy()}],
+            "lines": lines,
+        }));
+    }
+    Ok(json!({"deletions": [], "entities": entities}))
+}
 
 fn episode(
     args: &Args,
@@ -541,8 +708,8 @@ fn episode(
     let p = env.options().sim;
     let sim_scale = ActionScale::simulator(p.max_translation_mm_s, p.max_rotation_deg_s);
     let to_px = Calibration::from_matrix(camera_homography())?;
-    let (mut controller, nan) = controller_for(env, robot, &args.agents, task)?;
-    let mut recorder = match record_path(args, task, seed) {
+    let (controller, nan) = controller_for(env, robot, &args.agents, task, None)?;
+    let recorder = match record_path(args, task, seed) {
         Some(path) => Some(Recorder::create(
             &path,
             &config_json(args, task, seed, speed, robot)?,
@@ -555,8 +722,7 @@ fn episode(
     let mut board = SimConfig::from_model(robot);
     board.faults.corrupt_line_probability = args.corrupt;
     board.seed = seed;
-    let (port, handle) = spawn_memory_sim(board, speed);
-    handle.with_mut(|m| {
+    let place = |m: &mut gcode::SimMarlin| {
         let order: Vec<f64> = m
             .config()
             .axes
@@ -569,29 +735,48 @@ fn episode(
             })
             .collect();
         m.set_position(&order);
-    });
-    let mut driver =
-        Driver::connect(port, robot.clone(), DriverConfig::default()).context("connecting")?;
+    };
+    let (driver, handle) = match args.link {
+        Link::Memory => {
+            let (port, handle) = spawn_memory_sim(board, speed);
+            handle.with_mut(place);
+            let d = Driver::connect(port, robot.clone(), DriverConfig::default())
+                .context("connecting to the board")?;
+            (d, handle)
+        }
+        Link::Bench => {
+            let (path, handle) = spawn_pty_sim(board, speed).context("opening the board's pty")?;
+            handle.with_mut(place);
+            let port = open_serial(&path, 250_000, Duration::from_millis(1))
+                .with_context(|| format!("opening the board's port {path}"))?;
+            let d = Driver::connect(port, robot.clone(), DriverConfig::default())
+                .with_context(|| format!("connecting to the board on {path}"))?;
+            (d, handle)
+        }
+    };
     let handshake_lines = driver.journal().len();
+    let mut ipc = match args.link {
+        Link::Bench => Some(BenchIpc::open(seed).context("opening the bench's iceoryx2 domain")?),
+        Link::Memory => None,
+    };
 
     let dt = 1.0 / FRAME_HZ;
     let period = Duration::from_secs_f64(dt / speed);
     let period_ns = (dt * 1e9) as u64;
+    let mut lp = ControlLoop::new(controller, driver, recorder, dt, period);
+    let projection = *lp.controller.routes()[0].perception.projection();
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7265_6865_6172_7365);
     let noise = Normal::new(0.0, args.noise_px.max(1e-300)).context("noise")?;
-    let mut holds = [0u32; 5];
-    let mut queue_full = 0;
-    let mut latencies = Vec::new();
     let t_start = Instant::now();
     let mut next = t_start;
-    let mut ticks = 0u32;
     let mut sequence = 0u64;
     let mut stall_until = 0u64;
     let mut invalid_at = None;
-    let (mut left_running_at, mut quick_stop_at) = (None, None);
     let mut stop_position = None;
-    let (mut last_oks, mut last_ok_time) = (0u64, Instant::now());
+    let mut statuses = 0u64;
+    let mut last_k = 0;
     for k in 0..=u64::from(args.max_steps) {
+        last_k = k;
         // The patient's devices follow what the firmware executed since the last period.
         if k > 0 {
             let fw = firmware_positions(&handle, robot);
@@ -605,12 +790,16 @@ fn episode(
                 break;
             }
         }
+        let t_ns = CLOCK_ORIGIN_NS + k * period_ns;
+        // The loop's own commands: the task is chosen on the command line; SIGINT aborts.
         let mut commands = Vec::new();
         if k == 0 {
-            commands.extend([Command::Select(0), Command::Start]);
+            commands.push(Command::Select(0));
         }
-        if interrupted() {
-            commands.push(Command::Abort);
+        // The operator's (the bench plays the clinician: start, then any injected command).
+        let mut operator = Vec::new();
+        if k == 0 {
+            operator.push(Command::Start);
         }
         nan.set(false);
         for &(kind, at) in args.faults.iter().filter(|(_, at)| *at == k) {
@@ -625,30 +814,11 @@ fn episode(
                     m.set_faults(f);
                 }),
                 FaultKind::BoardDisconnect => handle.disconnect(),
-                FaultKind::Operator(c) => commands.push(c),
+                FaultKind::Operator(c) => operator.push(c),
             }
         }
-        // The board's health, before anything is sent this period.
-        let status = driver.status();
-        if status.stats.oks != last_oks || status.in_flight == 0 {
-            (last_oks, last_ok_time) = (status.stats.oks, Instant::now());
-        }
-        let mut events = Vec::new();
-        if let Some(f) = &status.failure {
-            events.push(Event::Fault(match f {
-                DriverError::Disconnected(_) => Fault::BoardDisconnected,
-                DriverError::LinkTimeout { .. } => Fault::BoardSilent,
-                _ => Fault::BoardError,
-            }));
-        } else if last_ok_time.elapsed() > (2 * period).max(SILENCE_FLOOR) {
-            events.push(Event::Fault(Fault::BoardSilent));
-        }
-        for &e in &events {
-            controller.event(e);
-        }
         // The camera.
-        let t_ns = k * period_ns;
-        let frame = if (k > 0 && rng.random_bool(args.drop)) || k < stall_until {
+        let shot = if (k > 0 && rng.random_bool(args.drop)) || k < stall_until {
             None
         } else {
             let image = env.info().context("no episode")?.tracked;
@@ -662,93 +832,80 @@ fn episode(
                 };
             }
             sequence += 1;
-            Some(TrackedFrame {
-                capture_time_ns: t_ns,
-                sequence,
-                new_publisher: sequence == 1,
-                valid: invalid_at != Some(k),
-                points_px: px,
-            })
+            Some(px)
         };
-        let input = TickInput {
-            now_ns: t_ns + MS,
-            frame: frame.as_ref(),
-            commands: &commands,
-            position: driver.commanded_units(),
-            dt_s: dt,
-        };
-        let t0 = Instant::now();
-        let out = controller.tick(&input);
-        latencies.push(t0.elapsed().as_secs_f64() * 1e6);
-        ticks += 1;
-        let mut after = Vec::new();
-        if left_running_at.is_none() && k > 0 && !matches!(out.state, State::Running(_)) {
-            left_running_at = Some(k);
-        }
-        match &out.command.commanded {
-            Commanded::QuickStop => {
-                if quick_stop_at.is_none() {
-                    // A dead link cannot take it; the board's own state is then what it is.
-                    let _ = driver.stop();
-                    quick_stop_at = Some(k);
-                    stop_position = Some(firmware_positions(&handle, robot));
-                }
-                if out.state == State::Stopping {
-                    controller.event(Event::Stopped);
-                    after.push(Event::Stopped);
-                }
-            }
-            Commanded::Hold(cause) => {
-                let i = match cause {
-                    HoldCause::Tracker(_) => 0,
-                    HoldCause::NoAction => 1,
-                    HoldCause::Infeasible(_) => 2,
-                    HoldCause::Autonomy => 3,
-                    HoldCause::BadAction(_) => 4,
-                };
-                holds[i] += 1;
-            }
-            Commanded::Agent(_) | Commanded::Retract(_) => {
-                let sent = driver.step(&StepCommand {
-                    velocity: out.command.speeds,
-                    duration_s: dt,
-                    settle: false,
+        let mut frame = None;
+        match ipc.as_mut() {
+            None => {
+                commands.extend(operator);
+                frame = shot.map(|px| TrackedFrame {
+                    capture_time_ns: t_ns,
+                    sequence,
+                    new_publisher: sequence == 1,
+                    valid: invalid_at != Some(k),
+                    points_px: px,
                 });
-                match (&sent, recorder.as_mut()) {
-                    (Ok(mv), Some(r)) => {
-                        for line in mv.g1.iter().chain(&mv.settle) {
-                            r.write("/gcode/sent", t_ns + MS, &json!({ "line": line }))?;
-                        }
+            }
+            Some(b) => {
+                for c in operator {
+                    b.send_operator(c)?;
+                }
+                if let Some(px) = shot {
+                    if sequence == 1 && k > 0 {
+                        // A restarted tracker is a new process: a new publisher.
+                        b.camera = TipPublisher::<ipc::Service>::new(
+                            &b.settings,
+                            &b.settings.tip_service,
+                        )?;
                     }
-                    (Err(DriverError::QueueFull(_)), _) => queue_full += 1,
-                    // The next period's health check faults the run and quick-stops.
-                    _ => {}
+                    b.camera
+                        .publish(&camera_sample(sequence, t_ns, &px, invalid_at == Some(k)))?;
+                    match b.inputs.wait_frame(Duration::from_millis(100))? {
+                        Tracked::Frame(f) => frame = Some(f),
+                        Tracked::Rejected(why) => {
+                            if let Some(r) = lp.recorder.as_mut() {
+                                r.log(t_ns + MS, WARNING, &why)?;
+                            }
+                        }
+                        Tracked::Nothing => bail!("the camera's frame {sequence} did not arrive"),
+                    }
+                }
+                let (received, notes) = b.inputs.commands()?;
+                commands.extend(received);
+                if let Some(r) = lp.recorder.as_mut() {
+                    for n in &notes {
+                        r.log(t_ns + MS, WARNING, n)?;
+                    }
                 }
             }
         }
-        if let Some(r) = recorder.as_mut() {
-            let time = t_ns + MS;
-            r.write(
-                "/tick/input",
-                time,
-                &input_json(&input, nan.get(), &events, &after),
-            )?;
-            r.write("/tick/output", time, &output_json(&out))?;
-            if quick_stop_at == Some(k) {
-                r.log(
-                    time,
-                    WARNING,
-                    &format!("quick stop (M410) in state {:?}", out.state),
-                )?;
-            }
-            if let Some(e) = &out.error {
-                r.log(time, ERROR, &format!("{e:?}"))?;
-            }
-            for e in &events {
-                r.log(time, ERROR, &format!("{e:?}"))?;
-            }
-            r.flush()?;
+        if interrupted() {
+            commands.push(Command::Abort);
         }
+        let period_out = lp.period(k, t_ns + MS, frame.as_ref(), &commands, nan.get())?;
+        let out = &period_out.out;
+        if lp.stats.quick_stop_at == Some(k) {
+            stop_position = Some(firmware_positions(&handle, robot));
+        }
+        if let Some(b) = ipc.as_mut() {
+            let status =
+                b.inputs
+                    .publish_status(out, t_ns + MS, &projection, env.options().mode)?;
+            // A monitor's view: the status must arrive as published.
+            if let Some(Delivery::Sample(r)) = b.status.try_receive()? {
+                statuses += 1;
+                if r.value != status {
+                    bail!("the controller status was not received as published");
+                }
+            }
+            if let Some(r) = lp.recorder.as_mut() {
+                r.write("/status", t_ns + MS, &status_json(&status))?;
+            }
+        }
+        if let Some(r) = lp.recorder.as_mut() {
+            r.write("/scene", t_ns + MS, &scene_json(env, t_ns + MS, k == 0)?)?;
+        }
+        lp.flush()?;
         if !args.quiet && k % 8 == 0 {
             let info = env.info().context("no episode")?;
             eprint!(
@@ -757,12 +914,10 @@ fn episode(
                 out.state,
                 info.decision.stage,
                 info.remaining_path_mm,
-                latencies.last().copied().unwrap_or(0.0),
+                lp.stats.latencies_us.last().copied().unwrap_or(0.0),
             );
         }
-        let state = controller.state();
-        let done = matches!(state, State::Done(_)) || quick_stop_at.is_some() || interrupted();
-        if done {
+        if period_out.done || interrupted() {
             break;
         }
         next += period;
@@ -774,11 +929,12 @@ fn episode(
     if !args.quiet {
         eprintln!();
     }
-    let link_failure = driver.failure().map(|f| f.to_string());
+    let quick_stop_at = lp.stats.quick_stop_at;
+    let link_failure = lp.driver.failure().map(|f| f.to_string());
     if quick_stop_at.is_none() {
         // A normal end: let the board finish what it accepted, then stop it.
-        let _ = driver.wait_idle(Duration::from_secs(2));
-        let _ = driver.stop();
+        let _ = lp.driver.wait_idle(Duration::from_secs(2));
+        let _ = lp.driver.stop();
     } else {
         // Whatever the board still had in hand when it was stopped, given time to show.
         std::thread::sleep(Duration::from_secs_f64((2.0 * dt / speed).max(0.05)));
@@ -791,7 +947,7 @@ fn episode(
             .fold(0.0, f64::max)
     });
     let g1 = |t: &str| t.starts_with("G1 ");
-    let sent: Vec<String> = driver.journal()[handshake_lines..]
+    let sent: Vec<String> = lp.driver.journal()[handshake_lines..]
         .iter()
         .filter(|t| g1(t))
         .cloned()
@@ -813,37 +969,36 @@ fn episode(
     }
     let board_corrupted_rejected =
         handle.with(|m| [m.log().corrupted_lines, m.log().rejected_lines]);
-    drop(driver);
-    handle.stop();
     let record = env.record()?;
-    let recording = match recorder {
-        Some(mut r) => {
-            let end = u64::from(ticks) * period_ns;
-            r.log(
-                end,
-                INFO,
-                &format!(
-                    "end: judge {:?}, controller {:?}, {} periods",
-                    record.end,
-                    controller.state(),
-                    ticks
-                ),
-            )?;
-            Some(r.finish()?)
+    let state = lp.controller.state();
+    let ticks = lp.stats.ticks;
+    let recording = lp.finish_recording(
+        CLOCK_ORIGIN_NS + (last_k + 1) * period_ns,
+        &format!(
+            "end: judge {:?}, controller {:?}, {} periods",
+            record.end, state, ticks
+        ),
+    )?;
+    let stats = std::mem::take(&mut lp.stats);
+    drop(lp);
+    handle.stop();
+    if let Some(b) = ipc {
+        if statuses == 0 {
+            bail!("no controller status reached the bench's monitor");
         }
-        None => None,
-    };
+        b.close();
+    }
     Ok(Outcome {
         recording,
         board_corrupted_rejected,
         record,
-        state: controller.state(),
+        state,
         ticks,
-        holds,
-        queue_full,
-        tick_us: percentiles(latencies),
+        holds: stats.holds,
+        queue_full: stats.queue_full,
+        tick_us: percentiles(stats.latencies_us),
         wall_s: t_start.elapsed().as_secs_f64(),
-        left_running_at,
+        left_running_at: stats.left_running_at,
         quick_stop_at,
         moved_after_stop_mm,
         lines_sent: sent.len(),
@@ -945,43 +1100,6 @@ fn parse_event(s: &str) -> Option<Event> {
     })
 }
 
-/// A tick's inputs: everything the controller was given (the replay feeds exactly these).
-fn input_json(input: &TickInput<'_>, nan: bool, before: &[Event], after: &[Event]) -> Value {
-    json!({
-        "now_ns": input.now_ns,
-        "frame": input.frame.map(|f| json!({
-            "capture_time_ns": f.capture_time_ns,
-            "sequence": f.sequence,
-            "new_publisher": f.new_publisher,
-            "valid": f.valid,
-            "points_px": f.points_px,
-        })),
-        "commands": input.commands.iter().map(|c| format!("{c:?}")).collect::<Vec<_>>(),
-        "position": input.position,
-        "dt_s": input.dt_s,
-        "nan_injected": nan,
-        "events_before": before.iter().map(|e| format!("{e:?}")).collect::<Vec<_>>(),
-        "events_after": after.iter().map(|e| format!("{e:?}")).collect::<Vec<_>>(),
-    })
-}
-
-/// A tick's outputs (floats as shortest round-trip decimals: equal text, equal bits).
-fn output_json(out: &control::TickOutput) -> Value {
-    json!({
-        "state": format!("{:?}", out.state),
-        "gate": format!("{:?}", out.gate),
-        "speeds": out.command.speeds,
-        "commanded": format!("{:?}", out.command.commanded),
-        "action": out.action.map(|a| a.map(|x| format!("{x:?}"))),
-        "observation": out.perceived.as_ref().map(|p| p.observation.to_vec()),
-        "decision": out.perceived.as_ref().map(|p| &p.decision),
-        "localisation": out.perceived.as_ref().map(|p| p.localisation),
-        "image_points": out.image_points,
-        "error": out.error.as_ref().map(|e| format!("{e:?}")),
-        "rejected": out.rejected.iter().map(|r| format!("{r:?}")).collect::<Vec<_>>(),
-    })
-}
-
 /// Arguments of `hmmarl replay`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReplayArgs {
@@ -1059,7 +1177,7 @@ pub fn replay(args: ReplayArgs) -> anyhow::Result<()> {
     options.limits.max_steps = max_steps;
     let mut env = NavEnv::new(tree, options)?;
     env.reset(task, seed)?;
-    let (mut controller, nan) = controller_for(&env, &robot, &agents_dir, task)?;
+    let (mut controller, nan) = controller_for(&env, &robot, &agents_dir, task, None)?;
     let inputs = messages.iter().filter(|(t, _, _)| t == "/tick/input");
     let outputs = messages.iter().filter(|(t, _, _)| t == "/tick/output");
     let mut ticks = 0usize;

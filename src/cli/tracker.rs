@@ -57,9 +57,12 @@ enum SourceArg {
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum OperatorArg {
+    Start,
     Pause,
     Resume,
+    Retract,
     Abort,
+    Heartbeat,
 }
 
 #[derive(Debug, Subcommand)]
@@ -444,9 +447,12 @@ fn operator(
     wait_subscriber_s: f64,
 ) -> anyhow::Result<()> {
     let kind = match command {
+        OperatorArg::Start => CommandKind::Start,
         OperatorArg::Pause => CommandKind::Pause,
         OperatorArg::Resume => CommandKind::Resume,
+        OperatorArg::Retract => CommandKind::Retract,
         OperatorArg::Abort => CommandKind::Abort,
+        OperatorArg::Heartbeat => CommandKind::Heartbeat,
     };
     let settings = domain.settings();
     let service = domain

@@ -15,7 +15,22 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 REPO = Path(__file__).resolve().parents[2]
-TOPICS = {"/config", "/tick/input", "/tick/output", "/gcode/sent", "/log"}
+TOPICS = {
+    "/config",
+    "/tick/input",
+    "/tick/output",
+    "/gcode/sent",
+    "/gcode/reply",
+    "/status",
+    "/camera/annotations",
+    "/scene",
+    "/log",
+}
+FOXGLOVE = {
+    "/log": "foxglove.Log",
+    "/camera/annotations": "foxglove.ImageAnnotations",
+    "/scene": "foxglove.SceneUpdate",
+}
 
 
 def hmmarl() -> Path:
@@ -49,8 +64,11 @@ def test_a_recording_reads_back_with_the_mcap_package(tmp_path: Path) -> None:
         for c in channels.values():
             assert c.message_encoding == "json"
             assert summary.schemas[c.schema_id].encoding == "jsonschema"
+        for topic, name in FOXGLOVE.items():
+            schema = summary.schemas[channels[topic].schema_id]
+            assert schema.name == name
+            assert json.loads(schema.data)["title"] == name
         log_schema = summary.schemas[channels["/log"].schema_id]
-        assert log_schema.name == "foxglove.Log"
         assert "timestamp" in json.loads(log_schema.data)["properties"]
         counts = summary.statistics.channel_message_counts
         count = {topic: counts.get(c.id, 0) for topic, c in channels.items()}
@@ -58,6 +76,10 @@ def test_a_recording_reads_back_with_the_mcap_package(tmp_path: Path) -> None:
         assert count["/config"] == 1
         assert count["/tick/input"] == count["/tick/output"] == 42
         assert count["/gcode/sent"] == sent
+        # Over the bench link every tick publishes a status and the 3-D truth; every frame
+        # (none dropped here) is annotated; the board answers each line with an ok.
+        assert count["/status"] == count["/scene"] == count["/camera/annotations"] == 42
+        assert count["/gcode/reply"] >= sent
         assert count["/log"] >= 2
 
         config = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/config"])]
@@ -80,6 +102,29 @@ def test_a_recording_reads_back_with_the_mcap_package(tmp_path: Path) -> None:
         assert inputs[0]["commands"] == ["Select(0)", "Start"]
         assert [i["nan_injected"] for i in inputs].index(True) == 40
         assert len(inputs[5]["frame"]["points_px"]) == 3
+
+        status = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/status"])]
+        assert all(st["mode"] == "Navigating" and not st["safe_state"] for st in status[:40])
+        assert status[0]["active_agent"] in {"A1", "A2L"}
+        assert status[40]["mode"] == "Aborted" and status[40]["safe_state"]
+
+        scenes = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/scene"])]
+        assert [e["id"] for e in scenes[0]["entities"]] == ["devices", "vessel-tree"]
+        assert [e["id"] for e in scenes[1]["entities"]] == ["devices"]
+        wire, catheter = scenes[5]["entities"][0]["lines"]
+        assert len(wire["points"]) > 10 and set(wire["points"][0]) == {"x", "y", "z"}
+
+        notes = [
+            json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/camera/annotations"])
+        ]
+        assert len(notes[3]["points"][0]["points"]) == 3
+        assert notes[3]["circles"][0]["position"] == notes[3]["points"][0]["points"][0]
+
+        replies = [
+            json.loads(m.data)["line"] for _, _, m in reader.iter_messages(topics=["/gcode/reply"])
+        ]
+        assert any(r.startswith("FIRMWARE_NAME:") for r in replies)
+        assert sum(r.startswith("ok") for r in replies) >= sent
 
         logs = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/log"])]
         assert any(entry["level"] == 3 and "quick stop" in entry["message"] for entry in logs)

@@ -54,6 +54,11 @@ impl<P: Projection> Perception<P> {
         self.localiser.reset(start)
     }
 
+    /// The projection of 3-D points (targets) into the image.
+    pub fn projection(&self) -> &P {
+        &self.projection
+    }
+
     /// The tree graph the localiser and the TSM work on.
     pub fn graph(&self) -> &std::sync::Arc<tsm::TreeGraph> {
         self.localiser.graph()

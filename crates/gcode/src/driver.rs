@@ -217,7 +217,19 @@ enum Request {
 struct Shared {
     status: Mutex<LinkStatus>,
     changed: Condvar,
+    replies: Mutex<ReplyLog>,
 }
+
+/// The firmware's lines as received, for a recording; bounded so that a host that never
+/// drains it does not grow without end (the oldest are dropped and counted).
+#[derive(Debug, Default)]
+struct ReplyLog {
+    lines: VecDeque<String>,
+    dropped: u64,
+}
+
+/// Replies kept for [`Driver::take_replies`] before the oldest are dropped.
+pub const REPLY_LOG_LINES: usize = 4096;
 
 impl Shared {
     fn lock(&self) -> MutexGuard<'_, LinkStatus> {
@@ -286,6 +298,7 @@ impl Driver {
         let shared = Arc::new(Shared {
             status: Mutex::new(LinkStatus::default()),
             changed: Condvar::new(),
+            replies: Mutex::new(ReplyLog::default()),
         });
         let thread = {
             let shared = shared.clone();
@@ -406,6 +419,18 @@ impl Driver {
     /// The robot model.
     pub fn model(&self) -> &RobotModel {
         self.planner.model()
+    }
+
+    /// The firmware's lines received since the last call, in order (without the line end),
+    /// and how many older ones were dropped because more than [`REPLY_LOG_LINES`] waited.
+    pub fn take_replies(&self) -> (Vec<String>, u64) {
+        let mut log = self
+            .shared
+            .replies
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        let dropped = std::mem::take(&mut log.dropped);
+        (log.lines.drain(..).collect(), dropped)
     }
 
     /// Every command given a line number so far, in order (handshake included).
@@ -875,6 +900,18 @@ impl IoThread {
     }
 
     fn handle_line(&mut self, raw: &str) {
+        {
+            let mut log = self
+                .shared
+                .replies
+                .lock()
+                .unwrap_or_else(|e| e.into_inner());
+            if log.lines.len() == REPLY_LOG_LINES {
+                log.lines.pop_front();
+                log.dropped += 1;
+            }
+            log.lines.push_back(raw.trim_end_matches('\r').to_owned());
+        }
         let reply = match self.dialect.parse_reply(raw) {
             Ok(r) => r,
             Err(e) => {

@@ -200,3 +200,48 @@ fn bad_model_files_name_the_problem() {
     assert!(e.contains("not implemented"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn every_firmware_line_is_kept_for_the_recording_once() {
+    let model = RobotModel::study_robot();
+    let (mut d, sim) = connect(
+        Link::Memory,
+        SimConfig::from_model(&model),
+        &sim_position(120.0, 200.0, 0.0, 0.0),
+        test_config(),
+    );
+    let (handshake, dropped) = d.take_replies();
+    assert_eq!(dropped, 0);
+    assert!(
+        handshake.iter().any(|l| l.starts_with("FIRMWARE_NAME:")),
+        "{handshake:?}"
+    );
+    assert!(
+        handshake
+            .iter()
+            .all(|l| !l.ends_with('\r') && !l.ends_with('\n'))
+    );
+    for _ in 0..5 {
+        step_blocking(
+            &mut d,
+            &StepCommand {
+                velocity: [1.0, 0.0, 0.0, 0.0],
+                duration_s: 0.1,
+                settle: false,
+            },
+        )
+        .unwrap();
+    }
+    d.wait_idle(Duration::from_secs(5)).unwrap();
+    let (moves, _) = d.take_replies();
+    let oks = handshake
+        .iter()
+        .chain(&moves)
+        .filter(|l| l.starts_with("ok"))
+        .count() as u64;
+    assert_eq!(oks, d.status().stats.oks, "one kept line per ok received");
+    assert!(moves.iter().filter(|l| l.starts_with("ok")).count() >= 5);
+    assert_eq!(d.take_replies(), (Vec::new(), 0), "taken once");
+    drop(d);
+    sim.stop();
+}

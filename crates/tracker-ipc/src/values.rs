@@ -79,6 +79,14 @@ pub enum CommandKind {
     Abort = 3,
     /// The operator drives the devices with the given velocities until resume/pause/abort.
     ManualOverride = 4,
+    /// Begin autonomous navigation of the controller's task (from idle).
+    Start = 5,
+    /// Withdraw the devices (the controller allows only retracting motion) until paused,
+    /// resumed or aborted.
+    Retract = 6,
+    /// The operator is present (dead-man switch): a controller with a heartbeat timeout holds
+    /// the devices when none arrives in time.
+    Heartbeat = 7,
 }
 
 impl CommandKind {
@@ -89,6 +97,9 @@ impl CommandKind {
             2 => Some(Self::Resume),
             3 => Some(Self::Abort),
             4 => Some(Self::ManualOverride),
+            5 => Some(Self::Start),
+            6 => Some(Self::Retract),
+            7 => Some(Self::Heartbeat),
             _ => None,
         }
     }
@@ -100,6 +111,9 @@ impl CommandKind {
             Self::Resume => "resume",
             Self::Abort => "abort",
             Self::ManualOverride => "manual-override",
+            Self::Start => "start",
+            Self::Retract => "retract",
+            Self::Heartbeat => "heartbeat",
         }
     }
 }
