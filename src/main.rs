@@ -31,6 +31,9 @@ enum Command {
     /// Evaluation of agents (HM-MARL or single agent) on the study's tasks; statistics.
     Eval(cli::eval::Args),
     Rehearse(cli::rehearse::Args),
+    /// The navigation loop on the robot PC: tracker and operator over iceoryx2, the board on a
+    /// serial port, status published, everything recorded.
+    Run(cli::run::Args),
     /// Re-run a rehearsal's recording (MCAP) through the controller and check every output.
     Replay(cli::rehearse::ReplayArgs),
     /// What the binary carries built in (policies, robot model, anatomies, device sets).
@@ -58,6 +61,7 @@ fn main() -> std::process::ExitCode {
         Command::Tracker(args) => cli::tracker::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::Rehearse(args) => cli::rehearse::run(args),
+        Command::Run(args) => cli::run::run(args),
         Command::Replay(args) => cli::rehearse::replay(args),
         Command::Assets(args) => cli::assets::run(args),
     })

@@ -75,8 +75,6 @@ pub struct ControlLoop {
 pub struct Period {
     /// The tick's output.
     pub out: TickOutput,
-    /// Board faults raised before the tick.
-    pub events: Vec<Event>,
     /// The run is over (done, or quick-stopped).
     pub done: bool,
 }
@@ -241,7 +239,7 @@ impl ControlLoop {
         }
         let done =
             matches!(self.controller.state(), State::Done(_)) || self.stats.quick_stop_at.is_some();
-        Ok(Period { out, events, done })
+        Ok(Period { out, done })
     }
 
     /// Ends the current chunk of the recording (after the caller added its own messages).
@@ -393,18 +391,6 @@ impl IpcInputs {
                 Tracked::Rejected(format!("tip sample {sequence} rejected: {reason}"))
             }
             Delivery::Stale { .. } | Delivery::Timeout => Tracked::Nothing,
-        })
-    }
-
-    /// Takes a pending tip sample without waiting.
-    pub fn try_frame(&mut self) -> anyhow::Result<Tracked> {
-        Ok(match self.tips.try_receive()? {
-            Some(Delivery::Sample(r)) => Tracked::Frame(self.frame_of(&r)),
-            Some(Delivery::Rejected { sequence, reason }) => {
-                self.rejected += 1;
-                Tracked::Rejected(format!("tip sample {sequence} rejected: {reason}"))
-            }
-            _ => Tracked::Nothing,
         })
     }
 

@@ -7,6 +7,7 @@ pub mod policy;
 pub mod record;
 pub mod rehearse;
 pub mod robot;
+pub mod run;
 pub mod sim;
 pub mod tracker;
 pub mod vessel;

@@ -48,8 +48,14 @@ const MS: u64 = 1_000_000;
 /// rehearsed so far is reported and written, and the program exits with an error.
 static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
-fn interrupted() -> bool {
+/// Whether SIGINT, SIGTERM or SIGHUP arrived.
+pub fn interrupted() -> bool {
     INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst)
+}
+
+/// Notes a termination signal (the `ctrlc` handler of `rehearse` and `run`).
+pub fn interrupt() {
+    INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst);
 }
 /// The study's tracker frame rate.
 const FRAME_HZ: f64 = 7.5;
@@ -198,7 +204,7 @@ impl Agent for Faulty {
 /// The virtual camera's calibration: image mm -> tracker px, 3.2 px/mm, y down, the isocentre
 /// at (1024, 768) px of a 2048 x 3072 frame, which holds the whole route from the femoral
 /// access to the carotids (the controller is given its inverse).
-fn camera_homography() -> Matrix3<f64> {
+pub fn camera_homography() -> Matrix3<f64> {
     Matrix3::new(3.2, 0.0, 1024.0, 0.0, -3.2, 768.0, 0.0, 0.0, 1.0)
 }
 
@@ -269,8 +275,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     options.mode = mode;
     options.limits.max_steps = args.max_steps;
     let mut env = NavEnv::new(tree, options).context("building the bench's patient")?;
-    ctrlc::set_handler(|| INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst))
-        .context("installing the SIGINT handler")?;
+    ctrlc::set_handler(interrupt).context("installing the SIGINT handler")?;
     let mut outcomes = Vec::new();
     for i in 0..args.episodes {
         if interrupted() {
@@ -476,15 +481,17 @@ fn percentiles(mut v: Vec<f64>) -> [f64; 3] {
     [at(50.0), at(99.0), v[v.len() - 1]]
 }
 
-/// The controller of a rehearsal (and of its replay): the episode's perception, the agents
-/// (each wrapped so that a fault injection can turn its action NaN), the camera's inverse
-/// calibration, the robot's limits.
-fn controller_for(
+/// The controller of a rehearsal, a run and their replays: the episode's perception, the
+/// agents (each wrapped so that a fault injection can turn its action NaN), the calibration
+/// (tracker -> image; `None`: the virtual camera's inverse), the robot's limits, the dead-man
+/// timeout.
+pub fn controller_for(
     env: &NavEnv,
     robot: &RobotModel,
     agents_dir: &Path,
     task: Task,
     calibration: Option<Matrix3<f64>>,
+    heartbeat_ns: Option<u64>,
 ) -> anyhow::Result<(LoopController, Rc<Cell<bool>>)> {
     let p = env.options().sim;
     let scale = ActionScale::for_robot(p.max_translation_mm_s, p.max_rotation_deg_s, robot);
@@ -529,7 +536,7 @@ fn controller_for(
         TrackerGate::new(200 * MS, 2),
         vec![route],
         stage,
-        Autonomy::new(None),
+        Autonomy::new(heartbeat_ns),
     );
     Ok((controller, nan))
 }
@@ -708,7 +715,7 @@ fn episode(
     let p = env.options().sim;
     let sim_scale = ActionScale::simulator(p.max_translation_mm_s, p.max_rotation_deg_s);
     let to_px = Calibration::from_matrix(camera_homography())?;
-    let (controller, nan) = controller_for(env, robot, &args.agents, task, None)?;
+    let (controller, nan) = controller_for(env, robot, &args.agents, task, None, None)?;
     let recorder = match record_path(args, task, seed) {
         Some(path) => Some(Recorder::create(
             &path,
@@ -1033,15 +1040,7 @@ fn config_json(
     robot: &RobotModel,
 ) -> anyhow::Result<Value> {
     let builtin = !args.agents.is_dir() && args.agents == Path::new(DEFAULT_AGENTS);
-    let mut files = serde_json::Map::new();
-    if !builtin {
-        for s in SubTask::ALL {
-            let path = args.agents.join(format!("{}.safetensors", s.name()));
-            if let Ok(bytes) = std::fs::read(&path) {
-                files.insert(s.name().into(), json!(format!("{:016x}", fnv1a(&bytes))));
-            }
-        }
-    }
+    let files = agent_hashes(&args.agents, builtin);
     Ok(json!({
         "format": RECORDING_FORMAT,
         "task": task.name(),
@@ -1060,6 +1059,21 @@ fn config_json(
         "camera_homography": camera_homography().as_slice(),
         "faults": args.faults.iter().map(|(k, at)| format!("{k:?}@{at}")).collect::<Vec<_>>(),
     }))
+}
+
+/// FNV-1a of each policy file in `dir` (none for the built-in policies), for a replay to
+/// refuse changed files.
+pub fn agent_hashes(dir: &Path, builtin: bool) -> serde_json::Map<String, Value> {
+    let mut files = serde_json::Map::new();
+    if !builtin {
+        for s in SubTask::ALL {
+            let path = dir.join(format!("{}.safetensors", s.name()));
+            if let Ok(bytes) = std::fs::read(&path) {
+                files.insert(s.name().into(), json!(format!("{:016x}", fnv1a(&bytes))));
+            }
+        }
+    }
+    files
 }
 
 /// The recording's format name (the `/config` message's `format`).
@@ -1141,10 +1155,35 @@ pub fn replay(args: ReplayArgs) -> anyhow::Result<()> {
     let seed = field("seed")?
         .as_u64()
         .with_context(|| format!("{file}: /config seed"))?;
-    let max_steps = field("max_steps")?
-        .as_u64()
-        .and_then(|m| u32::try_from(m).ok())
-        .with_context(|| format!("{file}: /config max_steps"))?;
+    // A run's recording has no step limit of an environment: the default one builds it.
+    let max_steps = match config.get("max_steps") {
+        None => 1500,
+        Some(m) => m
+            .as_u64()
+            .and_then(|m| u32::try_from(m).ok())
+            .with_context(|| format!("{file}: /config max_steps"))?,
+    };
+    let calibration = match config.get("calibration") {
+        None => None,
+        Some(c) => {
+            let rows: Vec<f64> = serde_json::from_value(c.clone())
+                .with_context(|| format!("{file}: /config calibration"))?;
+            if rows.len() != 9 {
+                bail!(
+                    "{file}: /config calibration has {} numbers, not 9",
+                    rows.len()
+                );
+            }
+            Some(Matrix3::from_row_slice(&rows))
+        }
+    };
+    let heartbeat_ns = match config.get("heartbeat_ns") {
+        None | Some(Value::Null) => None,
+        Some(h) => Some(
+            h.as_u64()
+                .with_context(|| format!("{file}: /config heartbeat_ns"))?,
+        ),
+    };
     let mode = match str_field("mode")?.as_str() {
         "hm" => Mode::Hm,
         "sa" => Mode::Sa,
@@ -1177,7 +1216,8 @@ pub fn replay(args: ReplayArgs) -> anyhow::Result<()> {
     options.limits.max_steps = max_steps;
     let mut env = NavEnv::new(tree, options)?;
     env.reset(task, seed)?;
-    let (mut controller, nan) = controller_for(&env, &robot, &agents_dir, task, None)?;
+    let (mut controller, nan) =
+        controller_for(&env, &robot, &agents_dir, task, calibration, heartbeat_ns)?;
     let inputs = messages.iter().filter(|(t, _, _)| t == "/tick/input");
     let outputs = messages.iter().filter(|(t, _, _)| t == "/tick/output");
     let mut ticks = 0usize;
