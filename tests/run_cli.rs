@@ -201,7 +201,7 @@ struct Bench {
     mode: Arc<AtomicU8>,
     record: std::path::PathBuf,
     _dir: tempfile::TempDir,
-    domain: Domain,
+    _domain: Domain,
 }
 
 fn bench(tag: &str) -> Bench {
@@ -248,7 +248,7 @@ fn bench(tag: &str) -> Bench {
         mode,
         record,
         _dir: dir,
-        domain,
+        _domain: domain,
     };
     await_status(
         &mut b.statuses,

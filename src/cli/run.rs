@@ -150,7 +150,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )?),
         None => None,
     };
-    ctrlc::set_handler(|| rehearse::interrupt()).context("installing the SIGINT handler")?;
+    ctrlc::set_handler(rehearse::interrupt).context("installing the SIGINT handler")?;
 
     let dt = 1.0 / args.rate_hz;
     let period = Duration::from_secs_f64(dt);
