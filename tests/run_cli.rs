@@ -29,9 +29,10 @@ impl Drop for Killed {
     }
 }
 
-fn sim_firmware() -> (Killed, String) {
+fn sim_firmware(extra: &[&str]) -> (Killed, String) {
     let mut child = Command::new(BIN)
         .args(["robot", "sim-firmware"])
+        .args(extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -204,7 +205,7 @@ struct Bench {
     _domain: Domain,
 }
 
-fn bench(tag: &str) -> Bench {
+fn bench(tag: &str, board: &[&str], run_args: &[&str]) -> Bench {
     let points = start_points_px();
     let domain = Domain::new(tag);
     let settings = domain.settings();
@@ -218,7 +219,7 @@ fn bench(tag: &str) -> Bench {
         .unwrap()
         .with_acknowledgements()
         .unwrap();
-    let (board, port) = sim_firmware();
+    let (board, port) = sim_firmware(board);
     let dir = tempfile::tempdir().unwrap();
     let record = dir.path().join("run.mcap");
     let run = Command::new(BIN)
@@ -232,6 +233,7 @@ fn bench(tag: &str) -> Bench {
             "--record",
         ])
         .arg(&record)
+        .args(run_args)
         .args(domain.args())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -288,7 +290,7 @@ impl Bench {
 /// the published status as its state; the run ends cleanly and replays bit for bit.
 #[test]
 fn the_operator_and_the_tracker_drive_the_safe_states_of_a_run() {
-    let mut b = bench("ops");
+    let mut b = bench("ops", &[], &[]);
     b.mode.store(VALID, Ordering::SeqCst);
     send(&b.operator, 1, CommandKind::Start);
     let s = await_status(&mut b.statuses, "navigating", Duration::from_secs(5), |s| {
@@ -356,7 +358,7 @@ fn the_operator_and_the_tracker_drive_the_safe_states_of_a_run() {
 /// complete.
 #[test]
 fn a_lost_board_faults_the_run_into_its_safe_state() {
-    let mut b = bench("board");
+    let mut b = bench("board", &[], &[]);
     b.mode.store(VALID, Ordering::SeqCst);
     send(&b.operator, 1, CommandKind::Start);
     await_status(&mut b.statuses, "navigating", Duration::from_secs(5), |s| {
@@ -381,5 +383,68 @@ fn a_lost_board_faults_the_run_into_its_safe_state() {
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// The robot model on the PC puts the catheter carriage's zero 80 mm nearer than the real
+/// robot's (a mis-measured model file): by the model, the carriages stand 45 mm inside their
+/// minimum gap, and no speeds restore it within a tick, so the safety filter has no feasible
+/// command. The devices are held (status: navigating, safe state, zero speeds) for as long as
+/// that lasts, without a fault; the recording names the infeasible constraint.
+#[test]
+fn an_infeasible_safety_filter_holds_the_devices_and_says_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("robot.toml");
+    let text = gcode::model::STUDY_ROBOT_TOML
+        .replace("screw_origin_mm = 100.0", "screw_origin_mm = 20.0")
+        .replace("min_carriage_gap_mm = 40.0", "min_carriage_gap_mm = 15.0");
+    assert_ne!(text, gcode::model::STUDY_ROBOT_TOML);
+    std::fs::write(&model, text).unwrap();
+    // The board (study robot): gap 100 + 0 - 50 = 50 mm; by the model 20 + 0 - 50 = -30 mm.
+    let mut b = bench(
+        "gap",
+        &["--wire-mm", "50"],
+        &["--robot", model.to_str().unwrap()],
+    );
+    b.mode.store(VALID, Ordering::SeqCst);
+    send(&b.operator, 1, CommandKind::Start);
+    for _ in 0..4 {
+        let s = await_status(&mut b.statuses, "navigating", Duration::from_secs(5), |s| {
+            s.mode == ControllerMode::Navigating
+        });
+        assert!(s.safe_state && s.last_action == [0.0; 4], "{s:?}");
+    }
+    send(&b.operator, 2, CommandKind::Abort);
+    let (ok, text, record, _dir) = b.finish();
+    assert!(ok, "{text}");
+    let infeasible: u32 = text
+        .split("infeasible ")
+        .nth(1)
+        .and_then(|t| t.split(',').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(infeasible >= 4, "{text}");
+    let bytes = std::fs::read(&record).unwrap();
+    let mut held = 0;
+    let mut sent = 0;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        match m.channel.topic.as_str() {
+            "/tick/output" => {
+                let c = v["commanded"].as_str().unwrap();
+                if c.starts_with("Hold(Infeasible(Gap") {
+                    held += 1;
+                    assert_eq!(v["state"], "Running(0)");
+                }
+            }
+            "/gcode/sent" => sent += 1,
+            _ => {}
+        }
+    }
+    assert_eq!(held, infeasible);
+    assert_eq!(
+        sent, 0,
+        "nothing moves while the filter has no feasible command"
     );
 }
