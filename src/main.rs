@@ -5,7 +5,7 @@
 
 use clap::{Parser, Subcommand};
 
-mod cli;
+use hmmarl::cli;
 
 /// Hierarchical modular multi-agent RL (HM-MARL) for autonomous endovascular navigation.
 #[derive(Debug, Parser)]

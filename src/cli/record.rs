@@ -167,11 +167,14 @@ pub struct Messages {
 /// The messages of a recording, in order, up to the end or to the first damaged record.
 pub fn read(path: &Path) -> anyhow::Result<Messages> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    read_bytes(&bytes, &path.display().to_string())
+}
+
+/// [`read`] on the file's bytes; `name` for messages.
+pub fn read_bytes(bytes: &[u8], name: &str) -> anyhow::Result<Messages> {
     let mut out = Vec::new();
     let mut cut_off = None;
-    for m in mcap::MessageStream::new(&bytes)
-        .with_context(|| format!("{}: not an MCAP file", path.display()))?
-    {
+    for m in mcap::MessageStream::new(bytes).with_context(|| format!("{name}: not an MCAP file"))? {
         let m = match m {
             Ok(m) => m,
             Err(e) => {
@@ -181,10 +184,8 @@ pub fn read(path: &Path) -> anyhow::Result<Messages> {
         };
         let v: Value = serde_json::from_slice(&m.data).with_context(|| {
             format!(
-                "{}: message {} on {} is not JSON",
-                path.display(),
-                m.sequence,
-                m.channel.topic
+                "{name}: message {} on {} is not JSON",
+                m.sequence, m.channel.topic
             )
         })?;
         out.push((m.channel.topic.clone(), m.log_time, v));
@@ -193,4 +194,34 @@ pub fn read(path: &Path) -> anyhow::Result<Messages> {
         messages: out,
         cut_off,
     })
+}
+
+/// A small finished recording (configuration, two ticks, a log line), as bytes: the fuzz
+/// harness's seed.
+pub fn example_bytes() -> anyhow::Result<Vec<u8>> {
+    let dir = std::env::temp_dir().join(format!("hmmarl-example-{}", std::process::id()));
+    let path = dir.join("example.mcap");
+    let mut r = Recorder::create(
+        &path,
+        &json!({"format": "hmmarl-recording/1", "task": "A12L"}),
+    )?;
+    for k in 0..2u64 {
+        let t = 1_000_000_000 + k * 133_333_333;
+        r.write(
+            "/tick/input",
+            t,
+            &json!({"now_ns": t, "frame": {"capture_time_ns": t, "sequence": k + 1,
+                    "new_publisher": k == 0, "valid": true,
+                    "points_px": [[1.0, 2.0], [1.5, 2.5], [2.0, 3.0]]},
+                    "commands": ["Select(0)", "Start"], "position": [0.0, 0.0, 0.0, 0.0],
+                    "dt_s": 0.13333333333333333, "nan_injected": false,
+                    "events_before": [], "events_after": []}),
+        )?;
+        r.write("/tick/output", t, &json!({"state": "Running(0)"}))?;
+    }
+    r.log(1_300_000_000, INFO, "end")?;
+    r.finish()?;
+    let bytes = std::fs::read(&path)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(bytes)
 }

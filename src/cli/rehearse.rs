@@ -1114,6 +1114,74 @@ fn parse_event(s: &str) -> Option<Event> {
     })
 }
 
+/// One recorded tick's inputs, as the replay feeds them.
+#[derive(Debug, Clone)]
+pub struct RecordedTick {
+    /// The loop's time, ns.
+    pub now_ns: u64,
+    /// The frame, if one came.
+    pub frame: Option<TrackedFrame>,
+    /// Operator and loop commands.
+    pub commands: Vec<Command>,
+    /// Axis positions, mm / deg.
+    pub position: [f64; 4],
+    /// Control period, s.
+    pub dt_s: f64,
+    /// Whether the rehearsal turned the agent's action NaN.
+    pub nan_injected: bool,
+    /// Loop events before the tick.
+    pub events_before: Vec<Event>,
+    /// Loop events after the tick.
+    pub events_after: Vec<Event>,
+}
+
+/// Reads a `/tick/input` message (tick `k` of `file`); errors name the field.
+pub fn tick_input_of(i: &Value, file: &str, k: usize) -> anyhow::Result<RecordedTick> {
+    let bad = |what: &str| anyhow::anyhow!("{file}: tick {k}: {what}");
+    let frame = match &i["frame"] {
+        Value::Null => None,
+        f => Some(TrackedFrame {
+            capture_time_ns: f["capture_time_ns"]
+                .as_u64()
+                .ok_or_else(|| bad("frame time"))?,
+            sequence: f["sequence"]
+                .as_u64()
+                .ok_or_else(|| bad("frame sequence"))?,
+            new_publisher: f["new_publisher"]
+                .as_bool()
+                .ok_or_else(|| bad("new_publisher"))?,
+            valid: f["valid"].as_bool().ok_or_else(|| bad("frame validity"))?,
+            points_px: serde_json::from_value(f["points_px"].clone())
+                .map_err(|_| bad("frame points"))?,
+        }),
+    };
+    let names = |key: &str| -> anyhow::Result<Vec<String>> {
+        serde_json::from_value(i[key].clone()).map_err(|_| bad(key))
+    };
+    let commands = names("commands")?
+        .iter()
+        .map(|c| parse_command(c).ok_or_else(|| bad(&format!("command {c:?}"))))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let events = |key: &str| -> anyhow::Result<Vec<Event>> {
+        names(key)?
+            .iter()
+            .map(|e| parse_event(e).ok_or_else(|| bad(&format!("event {e:?}"))))
+            .collect()
+    };
+    Ok(RecordedTick {
+        now_ns: i["now_ns"].as_u64().ok_or_else(|| bad("now_ns"))?,
+        frame,
+        commands,
+        position: serde_json::from_value(i["position"].clone()).map_err(|_| bad("position"))?,
+        dt_s: i["dt_s"].as_f64().ok_or_else(|| bad("dt_s"))?,
+        nan_injected: i["nan_injected"]
+            .as_bool()
+            .ok_or_else(|| bad("nan_injected"))?,
+        events_before: events("events_before")?,
+        events_after: events("events_after")?,
+    })
+}
+
 /// Arguments of `hmmarl replay`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReplayArgs {
@@ -1222,51 +1290,17 @@ pub fn replay(args: ReplayArgs) -> anyhow::Result<()> {
     let outputs = messages.iter().filter(|(t, _, _)| t == "/tick/output");
     let mut ticks = 0usize;
     for (k, ((_, _, i), (_, _, o))) in inputs.zip(outputs).enumerate() {
-        let bad = |what: &str| anyhow::anyhow!("{file}: tick {k}: {what}");
-        let frame = match &i["frame"] {
-            Value::Null => None,
-            f => Some(TrackedFrame {
-                capture_time_ns: f["capture_time_ns"]
-                    .as_u64()
-                    .ok_or_else(|| bad("frame time"))?,
-                sequence: f["sequence"]
-                    .as_u64()
-                    .ok_or_else(|| bad("frame sequence"))?,
-                new_publisher: f["new_publisher"]
-                    .as_bool()
-                    .ok_or_else(|| bad("new_publisher"))?,
-                valid: f["valid"].as_bool().ok_or_else(|| bad("frame validity"))?,
-                points_px: serde_json::from_value(f["points_px"].clone())
-                    .map_err(|_| bad("frame points"))?,
-            }),
-        };
-        let names = |key: &str| -> anyhow::Result<Vec<String>> {
-            serde_json::from_value(i[key].clone()).map_err(|_| bad(key))
-        };
-        let commands = names("commands")?
-            .iter()
-            .map(|c| parse_command(c).ok_or_else(|| bad(&format!("command {c:?}"))))
-            .collect::<anyhow::Result<Vec<_>>>()?;
-        let events = |key: &str| -> anyhow::Result<Vec<Event>> {
-            names(key)?
-                .iter()
-                .map(|e| parse_event(e).ok_or_else(|| bad(&format!("event {e:?}"))))
-                .collect()
-        };
-        for e in events("events_before")? {
+        let t = tick_input_of(i, &file, k)?;
+        for &e in &t.events_before {
             controller.event(e);
         }
-        nan.set(
-            i["nan_injected"]
-                .as_bool()
-                .ok_or_else(|| bad("nan_injected"))?,
-        );
+        nan.set(t.nan_injected);
         let input = TickInput {
-            now_ns: i["now_ns"].as_u64().ok_or_else(|| bad("now_ns"))?,
-            frame: frame.as_ref(),
-            commands: &commands,
-            position: serde_json::from_value(i["position"].clone()).map_err(|_| bad("position"))?,
-            dt_s: i["dt_s"].as_f64().ok_or_else(|| bad("dt_s"))?,
+            now_ns: t.now_ns,
+            frame: t.frame.as_ref(),
+            commands: &t.commands,
+            position: t.position,
+            dt_s: t.dt_s,
         };
         let out = output_json(&controller.tick(&input));
         let (want, got) = (o.to_string(), out.to_string());
@@ -1275,7 +1309,7 @@ pub fn replay(args: ReplayArgs) -> anyhow::Result<()> {
                 "{file}: tick {k}: the replayed output differs\n recorded: {want}\n replayed: {got}"
             );
         }
-        for e in events("events_after")? {
+        for &e in &t.events_after {
             controller.event(e);
         }
         ticks += 1;
