@@ -540,6 +540,26 @@ pub fn status_of(
     }
 }
 
+/// The live status line's view of a tick: the active agent and the image-plane distance from
+/// the tracked tip to the agent's target, mm (when the agent acted).
+pub fn live_view(out: &TickOutput, projection: &CArmProjection, mode: Mode) -> (String, String) {
+    let s = status_of(out, 0, 1, 0, projection, mode);
+    let agent = match (&out.perceived, s.active_agent) {
+        (None, _) => "-".to_owned(),
+        (Some(_), tracker_ipc::Agent::None) => "SA".to_owned(),
+        (Some(_), a) => format!("{a:?}"),
+    };
+    let distance = match (&out.perceived, out.image_points) {
+        (Some(_), Some(p)) => {
+            let t = s.intermediate_target_mm;
+            let d = (p[0][0] - f64::from(t[0])).hypot(p[0][1] - f64::from(t[1]));
+            format!("{d:6.1} mm")
+        }
+        _ => "     - mm".to_owned(),
+    };
+    (agent, distance)
+}
+
 /// A status as the recording's JSON.
 pub fn status_json(s: &Status) -> Value {
     json!({

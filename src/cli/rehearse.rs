@@ -29,7 +29,7 @@ use tracker_ipc::transport::{OperatorPublisher, StatusSubscriber, TipPublisher};
 use tracker_ipc::{CommandKind, Delivery, IpcSettings, Operator, TrackedTip, ipc};
 
 use super::control_loop::{
-    ControlLoop, IpcInputs, LoopController, Tracked, output_json, status_json,
+    ControlLoop, IpcInputs, LoopController, Tracked, live_view, output_json, status_json,
 };
 use nalgebra::Matrix3;
 use nav_env::{EnvOptions, EpisodeRecord, Mode, NavEnv, SubTask, Task, metrics};
@@ -915,8 +915,9 @@ fn episode(
         lp.flush()?;
         if !args.quiet && k % 8 == 0 {
             let info = env.info().context("no episode")?;
+            let (agent, to_target) = live_view(out, &projection, env.options().mode);
             eprint!(
-                "\r{} seed {seed} | step {k:4} | {:?} | stage {} | remaining {:6.1} mm | tick {:5.0} us   ",
+                "\r{} seed {seed} | step {k:4} | {:?} | {agent} stage {} | to target {to_target} | remaining {:6.1} mm | tick {:5.0} us   ",
                 task.name(),
                 out.state,
                 info.decision.stage,

@@ -21,7 +21,7 @@ use nav_env::{EnvOptions, Mode, NavEnv, Task};
 use serde_json::json;
 use tracker_ipc::IpcSettings;
 
-use super::control_loop::{ControlLoop, IpcInputs, Tracked, status_json};
+use super::control_loop::{ControlLoop, IpcInputs, Tracked, live_view, status_json};
 use super::record::{Recorder, WARNING};
 use super::rehearse::{self, DEFAULT_AGENTS, RECORDING_FORMAT};
 
@@ -214,16 +214,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         lp.flush()?;
         if !args.quiet {
-            let tip = p
+            let stage = p
                 .out
                 .perceived
                 .as_ref()
                 .map_or(String::from("-"), |q| format!("{}", q.decision.stage));
+            let (agent, to_target) = live_view(&p.out, &projection, mode);
             eprint!(
-                "\r{} | tick {k:5} | {:?} | stage {tip} | {:?} | tick {:5.0} us   ",
+                "\r{} | tick {k:5} | {:?} | {agent} stage {stage} | to target {to_target} | tick {:5.0} us   ",
                 task.name(),
                 p.out.state,
-                p.out.command.commanded,
                 lp.stats.latencies_us.last().copied().unwrap_or(0.0),
             );
             for n in &notes {
