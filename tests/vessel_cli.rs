@@ -397,7 +397,7 @@ fn bad_input_is_one_clear_error() {
     ]);
     assert!(err.contains("x.ply"), "{err}");
     let mrk = dir.path().join("c.mrk.json");
-    std::fs::write(&mrk, "{\"markups\": [{\"type\": \"Curve\", \"controlPoints\": [{\"position\": [0, 0, 0]}, {\"position\": [0, 0, 1]}], \"measurements\": []}]}").unwrap();
+    std::fs::write(&mrk, "{\"@schema\": \"https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/Resources/Schema/markups-schema-v1.0.3.json#\", \"markups\": [{\"type\": \"Curve\", \"controlPoints\": [{\"position\": [0, 0, 0]}, {\"position\": [0, 0, 1]}], \"measurements\": []}]}").unwrap();
     let err = fails(&[
         "vessel",
         "import",
@@ -409,4 +409,198 @@ fn bad_input_is_one_clear_error() {
         err.contains("c.mrk.json") && err.contains("Radius"),
         "{err}"
     );
+}
+
+// ---- issue 16 (hardening) --------------------------------------------------------------
+
+/// A valid-looking tree whose tip branch ends at `tip_end` (mm).
+fn small_tree(tip_end: &str) -> String {
+    format!(
+        r#"{{"format": "hmmarl-vessel-tree", "version": 1, "name": "far", "arch_type": null,
+  "bovine": false, "coordinate_system": "LPS", "units": "mm",
+  "insertion": {{"branch": "trunk", "point_mm": [0.0, 0.0, 1.0], "direction": [0.0, 0.0, 1.0]}},
+  "branches": [
+    {{"name": "trunk", "parent": null, "takeoff_mm": 0.0,
+     "points_mm": [[0.0, 0.0, 0.0], [0.0, 0.0, 100.0]], "radii_mm": [10.0, 10.0]}},
+    {{"name": "tip", "parent": "trunk", "takeoff_mm": 60.0,
+     "points_mm": [[0.0, 0.0, 60.0], {tip_end}], "radii_mm": [1.5, 1.5]}}
+  ],
+  "regions": []}}
+"#
+    )
+}
+
+#[test]
+fn mesh_plot_and_stats_of_a_tree_with_1e300_coordinates_fail_naming_the_point_without_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let tree = dir.path().join("far.json");
+    std::fs::write(&tree, small_tree("[0.0, 1e300, 60.0]")).unwrap();
+    let t = tree.to_str().unwrap();
+    let stl = dir.path().join("far.stl");
+    let png = dir.path().join("far.png");
+    for args in [
+        vec!["vessel", "mesh", t, "-o", stl.to_str().unwrap()],
+        vec!["vessel", "plot", t, "-o", png.to_str().unwrap()],
+        vec!["vessel", "stats", t],
+    ] {
+        let err = fails(&args);
+        assert!(
+            err.contains("far.json: branch \"tip\" point 1: coordinate y = 1e300 mm")
+                && err.contains("anatomical bounds")
+                && !err.contains("pixels_per_mm"),
+            "{args:?}: {err}"
+        );
+    }
+    assert!(!stl.exists() && !png.exists());
+    // At the bound itself the tree is valid and meshes.
+    std::fs::write(&tree, small_tree("[0.0, 0.0, 5000.0]")).unwrap();
+    let out = ok(&[
+        "vessel",
+        "mesh",
+        t,
+        "-o",
+        stl.to_str().unwrap(),
+        "--voxel-mm",
+        "2",
+    ]);
+    assert!(out.contains("watertight: true"), "{out}");
+}
+
+#[test]
+fn import_of_1e300_coordinates_fails_naming_the_file_and_control_point() {
+    let dir = tempfile::tempdir().unwrap();
+    let mrk = dir.path().join("aorta.mrk.json");
+    curve_file(
+        &mrk,
+        "LPS",
+        &[[0.0, 0.0, 0.0], [0.0, 1e300, 10.0], [0.0, 0.0, 20.0]],
+        5.0,
+    );
+    let err = fails(&[
+        "vessel",
+        "import",
+        mrk.to_str().unwrap(),
+        "-o",
+        dir.path().join("o.json").to_str().unwrap(),
+    ]);
+    assert!(
+        err.contains("aorta.mrk.json: markup #0")
+            && err.contains("control point 1")
+            && err.contains("5000"),
+        "{err}"
+    );
+}
+
+#[test]
+fn import_rejects_a_missing_or_unsupported_markups_schema() {
+    let dir = tempfile::tempdir().unwrap();
+    let mrk = dir.path().join("c.mrk.json");
+    curve_file(&mrk, "LPS", &[[0.0, 0.0, 0.0], [0.0, 0.0, 10.0]], 5.0);
+    let v1 = std::fs::read_to_string(&mrk).unwrap();
+    let out = dir.path().join("o.json");
+    for (text, expect) in [
+        (v1.replace("v1.0.0.json", "v2.0.0.json"), "version 2.0.0"),
+        (
+            v1.replacen("\"@schema\"", "\"schema\"", 1),
+            "no \"@schema\" field",
+        ),
+    ] {
+        std::fs::write(&mrk, text).unwrap();
+        let err = fails(&[
+            "vessel",
+            "import",
+            mrk.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ]);
+        assert!(
+            err.contains("c.mrk.json")
+                && err.contains(expect)
+                && err.contains("markups-schema-v1.0.3.json#"),
+            "{err}"
+        );
+    }
+    assert!(!out.exists());
+}
+
+#[test]
+fn import_warns_of_mirrored_sides_unknown_names_and_missing_branches_and_parents_siblings_right() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name);
+    let seg = |from: [f64; 3], to: [f64; 3], n: usize| -> Vec<[f64; 3]> {
+        (0..n)
+            .map(|i| {
+                let f = i as f64 / (n - 1) as f64;
+                std::array::from_fn(|k| from[k] + (to[k] - from[k]) * f)
+            })
+            .collect()
+    };
+    // RAS coordinates (the right iliac at +x) labelled LPS; the left iliac starts a hair off the
+    // bifurcation, on the right iliac's axis, where the nearest centerline is the right iliac's.
+    curve_file(
+        &p("abd.mrk.json"),
+        "LPS",
+        &seg([0.0, 0.0, 0.0], [0.0, 0.0, -100.0], 51),
+        8.0,
+    );
+    curve_file(
+        &p("rcia.mrk.json"),
+        "LPS",
+        &seg([0.0, 0.0, -100.0], [40.0, 0.0, -140.0], 41),
+        4.0,
+    );
+    curve_file(
+        &p("lcia.mrk.json"),
+        "LPS",
+        &seg([0.01, 0.0, -100.01], [-40.0, 0.0, -140.0], 41),
+        4.0,
+    );
+    curve_file(
+        &p("side.mrk.json"),
+        "LPS",
+        &seg([40.0, 0.0, -140.0], [45.0, 0.0, -180.0], 21),
+        3.0,
+    );
+    let out = p("pelvis.json");
+    let args_owned = [
+        format!("abdominal_aorta={}", p("abd.mrk.json").display()),
+        format!("right_common_iliac={}", p("rcia.mrk.json").display()),
+        format!("left_common_iliac={}", p("lcia.mrk.json").display()),
+        format!("Right_External_Iliac={}", p("side.mrk.json").display()),
+    ];
+    let mut args = vec!["vessel", "import"];
+    args.extend(args_owned.iter().map(String::as_str));
+    args.extend(["-o", out.to_str().unwrap()]);
+    let run = hmmarl(&args);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("warning: \"left_common_iliac\" (mean x -")
+            && stderr.contains("lies to the right of \"right_common_iliac\"")
+            && stderr.contains("mirrored"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains(
+            "warning: branch \"Right_External_Iliac\" is not a standard branch name (did you mean \"right_external_iliac\"?)"
+        ),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("warning: standard branches missing: ascending_aorta, aortic_arch, descending_thoracic_aorta, right_external_iliac, right_common_femoral,"),
+        "{stderr}"
+    );
+    let set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let parent = |name: &str| {
+        set["branches"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|b| b["name"] == name)
+            .unwrap()["parent"]
+            .clone()
+    };
+    assert_eq!(parent("left_common_iliac"), "abdominal_aorta");
+    assert_eq!(parent("Right_External_Iliac"), "right_common_iliac");
 }

@@ -273,6 +273,11 @@ pub fn run(args: Args) -> Result<()> {
                 }
             }
             let branches = slicer::curves_to_branches(named)?;
+            // Accepted but probably wrong (a misspelt name, a mirrored scan): the user must
+            // hear of it before the file is used, but a partial scan is a legitimate input.
+            for w in slicer::import_warnings(&branches) {
+                eprintln!("warning: {w}");
+            }
             let name = name.unwrap_or_else(|| file_stem(&output));
             let full = !centerlines && generator::standard_regions(&branches).is_ok();
             if full {

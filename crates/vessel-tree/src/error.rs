@@ -69,6 +69,22 @@ pub enum TreeError {
         /// The offending value.
         value: f64,
     },
+    /// A coordinate is farther from the origin than [`crate::MAX_COORDINATE_MM`].
+    #[error(
+        "branch \"{branch}\" point {point}: coordinate {axis} = {value:?} mm is outside the \
+         anatomical bounds (|coordinate| <= {max:?} mm)",
+        max = crate::MAX_COORDINATE_MM
+    )]
+    CoordinateOutOfRange {
+        /// Branch name.
+        branch: String,
+        /// Point index.
+        point: usize,
+        /// `'x'`, `'y'` or `'z'`.
+        axis: char,
+        /// The offending value.
+        value: f64,
+    },
     /// A radius is NaN or infinite.
     #[error("branch \"{branch}\" point {point}: radius {radius_mm:?} mm is not finite")]
     NonFiniteRadius {
@@ -82,6 +98,20 @@ pub enum TreeError {
     /// A radius is zero or negative.
     #[error("branch \"{branch}\" point {point}: radius {radius_mm:?} mm is not positive")]
     NonPositiveRadius {
+        /// Branch name.
+        branch: String,
+        /// Point index.
+        point: usize,
+        /// The offending value.
+        radius_mm: f64,
+    },
+    /// A radius is larger than [`crate::MAX_RADIUS_MM`].
+    #[error(
+        "branch \"{branch}\" point {point}: radius {radius_mm:?} mm is outside the anatomical \
+         bounds (0 < radius <= {max:?} mm)",
+        max = crate::MAX_RADIUS_MM
+    )]
+    RadiusOutOfRange {
         /// Branch name.
         branch: String,
         /// Point index.

@@ -37,4 +37,6 @@ pub use frame::Frame;
 pub use model::{ArchType, Branch, BranchId, Insertion, Region, TreeParts, VesselTree};
 pub use path::TreeLocation;
 pub use query::{CenterlineHit, SegmentRef};
-pub use tree::{ARCLENGTH_TOLERANCE_MM, MIN_SEGMENT_MM, UNIT_TOLERANCE};
+pub use tree::{
+    ARCLENGTH_TOLERANCE_MM, MAX_COORDINATE_MM, MAX_RADIUS_MM, MIN_SEGMENT_MM, UNIT_TOLERANCE,
+};

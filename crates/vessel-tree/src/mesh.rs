@@ -48,6 +48,27 @@ pub enum MeshError {
     /// Nothing to mesh.
     #[error("no centerline segments to mesh")]
     Empty,
+    /// The lumen lies so far from the origin that grid points one voxel apart would round to
+    /// the same coordinate.
+    #[error(
+        "coordinates up to {coordinate_mm:?} mm are too far from the origin to be meshed at {voxel_mm} mm voxels"
+    )]
+    FarFromOrigin {
+        /// Largest |coordinate| of the lumen's bounding box.
+        coordinate_mm: f64,
+        /// Requested voxel size.
+        voxel_mm: f64,
+    },
+    /// A branch the mesher cannot use (branches that passed the tree validation never give it).
+    #[error("branch \"{branch}\" point {point}: {problem}")]
+    BadBranch {
+        /// Branch name.
+        branch: String,
+        /// Point index (0-based).
+        point: usize,
+        /// What is wrong.
+        problem: String,
+    },
     /// The output extension is not `.stl` or `.obj`.
     #[error("{file}: unknown mesh format (use a .stl or .obj file name)")]
     Format {
@@ -242,6 +263,35 @@ impl RoundCone {
     }
 }
 
+/// The mesher's own checks, for branches that did not come from a validated tree: the lengths
+/// agree, coordinates are finite and radii positive and finite.
+fn check_branch(b: &Branch) -> Result<(), MeshError> {
+    let bad = |point: usize, problem: String| MeshError::BadBranch {
+        branch: b.name.clone(),
+        point,
+        problem,
+    };
+    if b.points_mm.len() != b.radii_mm.len() {
+        return Err(bad(
+            0,
+            format!(
+                "{} points but {} radii",
+                b.points_mm.len(),
+                b.radii_mm.len()
+            ),
+        ));
+    }
+    for (i, (p, &r)) in b.points_mm.iter().zip(&b.radii_mm).enumerate() {
+        if let Some(v) = p.iter().find(|v| !v.is_finite()) {
+            return Err(bad(i, format!("coordinate {v:?} is not finite")));
+        }
+        if !(r.is_finite() && r > 0.0) {
+            return Err(bad(i, format!("radius {r:?} mm is not a positive number")));
+        }
+    }
+    Ok(())
+}
+
 /// Meshes the lumen of the given branches at voxel size `voxel_mm`.
 pub fn lumen_mesh(branches: &[Branch], voxel_mm: f64) -> Result<Mesh, MeshError> {
     if !(voxel_mm.is_finite() && voxel_mm > 0.0) {
@@ -249,6 +299,7 @@ pub fn lumen_mesh(branches: &[Branch], voxel_mm: f64) -> Result<Mesh, MeshError>
     }
     let mut cones = Vec::new();
     for b in branches {
+        check_branch(b)?;
         for i in 0..b.points_mm.len().saturating_sub(1) {
             cones.push(RoundCone {
                 a: b.points_mm[i],
@@ -272,12 +323,35 @@ pub fn lumen_mesh(branches: &[Branch], voxel_mm: f64) -> Result<Mesh, MeshError>
     }
     let pad = 2.0 * voxel_mm;
     let origin = lo - Vector3::repeat(pad);
-    let dims: [usize; 3] =
-        std::array::from_fn(|i| ((hi[i] - lo[i] + 2.0 * pad) / voxel_mm).ceil() as usize + 1);
-    let voxels = dims[0].saturating_mul(dims[1]).saturating_mul(dims[2]);
-    if voxels > MAX_VOXELS {
-        return Err(MeshError::TooManyVoxels { voxel_mm, voxels });
+    // Counted in f64 first: an extent of 1e300 mm (or a voxel of 1e-300 mm) would overflow the
+    // integer conversion and leave a zero-sized grid that the loops below index out of bounds.
+    let dims_f: [f64; 3] =
+        std::array::from_fn(|i| ((hi[i] - lo[i] + 2.0 * pad) / voxel_mm).ceil() + 1.0);
+    let voxels_f = dims_f[0] * dims_f[1] * dims_f[2];
+    if voxels_f.is_nan() || voxels_f > MAX_VOXELS as f64 {
+        return Err(MeshError::TooManyVoxels {
+            voxel_mm,
+            voxels: if voxels_f.is_finite() && voxels_f < usize::MAX as f64 {
+                voxels_f as usize
+            } else {
+                usize::MAX
+            },
+        });
     }
+    // Grid points are `origin + i * voxel_mm`: far from the origin relative to the voxel the sum
+    // rounds to the same value for neighbouring i, and the field would be sampled on a
+    // collapsed grid. Below 2^40 voxels from the origin a grid coordinate is off by at most
+    // 2^-12 of a voxel (53-bit mantissa); validated trees (|coordinate| <= 5000 mm) stay below
+    // 2^40 voxels down to 5 nm voxels.
+    let far = lo.coords.amax().max(hi.coords.amax());
+    if far.is_nan() || far / voxel_mm >= (1u64 << 40) as f64 {
+        return Err(MeshError::FarFromOrigin {
+            coordinate_mm: far,
+            voxel_mm,
+        });
+    }
+    let dims: [usize; 3] = dims_f.map(|d| d as usize);
+    let voxels = dims[0] * dims[1] * dims[2];
     let index = |i: usize, j: usize, k: usize| (k * dims[1] + j) * dims[0] + i;
     let grid_point = |i: usize, j: usize, k: usize| {
         origin
@@ -366,26 +440,24 @@ pub fn lumen_mesh(branches: &[Branch], voxel_mm: f64) -> Result<Mesh, MeshError>
                         cs.iter().map(|&c| pos(c).coords).sum::<Vector3<f64>>() / cs.len() as f64
                     };
                     let outward = centroid(&outs) - centroid(&ins);
-                    let tris: Vec<[u32; 3]> = match (ins.len(), outs.len()) {
-                        (1, 3) => vec![[
-                            vert(ins[0], outs[0]),
-                            vert(ins[0], outs[1]),
-                            vert(ins[0], outs[2]),
-                        ]],
-                        (3, 1) => vec![[
-                            vert(ins[0], outs[0]),
-                            vert(ins[1], outs[0]),
-                            vert(ins[2], outs[0]),
-                        ]],
+                    // Each triangle as its three cut edges (inside corner, outside corner).
+                    let tris: Vec<[(usize, usize); 3]> = match (ins.len(), outs.len()) {
+                        (1, 3) => vec![[(ins[0], outs[0]), (ins[0], outs[1]), (ins[0], outs[2])]],
+                        (3, 1) => vec![[(ins[0], outs[0]), (ins[1], outs[0]), (ins[2], outs[0])]],
                         _ => {
                             let (a, b, c, d) = (ins[0], ins[1], outs[0], outs[1]);
-                            let (ac, ad, bd, bc) = (vert(a, c), vert(a, d), vert(b, d), vert(b, c));
-                            vec![[ac, ad, bd], [ac, bd, bc]]
+                            vec![[(a, c), (a, d), (b, d)], [(a, c), (b, d), (b, c)]]
                         }
                     };
-                    for mut t in tris {
-                        let [p, q, r] = t.map(|v| vertices[v as usize]);
-                        if (q - p).cross(&(r - p)).dot(&outward) < 0.0 {
+                    for edges in tris {
+                        // Orientation from the edge midpoints, not the interpolated vertices:
+                        // a grid value of exactly 0 (an axis-aligned tube at whole-voxel radius)
+                        // puts several vertices on one grid point, and the degenerate triangle
+                        // has no normal to compare; the midpoint triangle never degenerates.
+                        let [m0, m1, m2] =
+                            edges.map(|(a, b)| (pos(a).coords + pos(b).coords) / 2.0);
+                        let mut t = edges.map(|(a, b)| vert(a, b));
+                        if (m1 - m0).cross(&(m2 - m0)).dot(&outward) < 0.0 {
                             t.swap(1, 2);
                         }
                         triangles.push(t);

@@ -185,6 +185,66 @@ pub mod names {
     pub const LECA: &str = "leca";
     /// `"lsa"`
     pub const LSA: &str = "lsa";
+
+    /// Every standard branch name, root first and every parent before its children (the order
+    /// the generator writes them in).
+    pub const ALL: [&str; 19] = [
+        ASCENDING_AORTA,
+        AORTIC_ARCH,
+        DESCENDING_AORTA,
+        ABDOMINAL_AORTA,
+        RIGHT_COMMON_ILIAC,
+        RIGHT_EXTERNAL_ILIAC,
+        RIGHT_COMMON_FEMORAL,
+        LEFT_COMMON_ILIAC,
+        LEFT_EXTERNAL_ILIAC,
+        LEFT_COMMON_FEMORAL,
+        BCT,
+        RSA,
+        RCCA,
+        RICA,
+        RECA,
+        LCCA,
+        LICA,
+        LECA,
+        LSA,
+    ];
+
+    /// The branches a standard branch may take off from, in order of preference: `None` for a
+    /// name that is not standard, an empty list for the root (the ascending aorta, from the
+    /// valve; branches run with the blood flow). Two entries only for the LCCA, which leaves
+    /// the BCT in the bovine variant.
+    pub fn standard_parents(name: &str) -> Option<&'static [&'static str]> {
+        Some(match name {
+            ASCENDING_AORTA => &[],
+            AORTIC_ARCH => &[ASCENDING_AORTA],
+            DESCENDING_AORTA => &[AORTIC_ARCH],
+            ABDOMINAL_AORTA => &[DESCENDING_AORTA],
+            RIGHT_COMMON_ILIAC | LEFT_COMMON_ILIAC => &[ABDOMINAL_AORTA],
+            RIGHT_EXTERNAL_ILIAC => &[RIGHT_COMMON_ILIAC],
+            RIGHT_COMMON_FEMORAL => &[RIGHT_EXTERNAL_ILIAC],
+            LEFT_EXTERNAL_ILIAC => &[LEFT_COMMON_ILIAC],
+            LEFT_COMMON_FEMORAL => &[LEFT_EXTERNAL_ILIAC],
+            BCT | LSA => &[AORTIC_ARCH],
+            RSA | RCCA => &[BCT],
+            RICA | RECA => &[RCCA],
+            LCCA => &[AORTIC_ARCH, BCT],
+            LICA | LECA => &[LCCA],
+            _ => return None,
+        })
+    }
+
+    /// `(right, left)` pairs of matching standard branches. In LPS, x grows towards the
+    /// patient's left, so the left one of a pair lies at larger x.
+    pub const RIGHT_LEFT_PAIRS: [(&str, &str); 7] = [
+        (RIGHT_COMMON_ILIAC, LEFT_COMMON_ILIAC),
+        (RIGHT_EXTERNAL_ILIAC, LEFT_EXTERNAL_ILIAC),
+        (RIGHT_COMMON_FEMORAL, LEFT_COMMON_FEMORAL),
+        (RSA, LSA),
+        (RCCA, LCCA),
+        (RICA, LICA),
+        (RECA, LECA),
+    ];
 }
 
 /// Standard region names used by the navigation tasks.

@@ -88,11 +88,32 @@ impl Default for PlotOptions {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum PlotError {
-    /// The scale is not a positive number or gives an image larger than 8000 x 8000.
-    #[error(
-        "pixels_per_mm {0} is not a positive number giving an image of at most 8000 x 8000 pixels"
-    )]
+    /// The scale is not a positive finite number.
+    #[error("pixels_per_mm {0} is not a positive number")]
     Scale(f64),
+    /// The image would be larger than [`MAX_IMAGE_PIXELS`] on a side: the tree's extent on the
+    /// plane times the scale, plus the margins, the label column and the title.
+    #[error(
+        "the tree spans {extent_u_mm:.0} x {extent_v_mm:.0} mm on the {plane} plane, which at \
+         pixels_per_mm {pixels_per_mm} gives a {width:.0} x {height:.0} pixel image, larger than \
+         {MAX_IMAGE_PIXELS} x {MAX_IMAGE_PIXELS}; {advice}"
+    )]
+    TooLarge {
+        /// The plane's name.
+        plane: &'static str,
+        /// Extent of the lumen along the image's horizontal axis, mm.
+        extent_u_mm: f64,
+        /// Extent along the vertical axis, mm.
+        extent_v_mm: f64,
+        /// The requested scale.
+        pixels_per_mm: f64,
+        /// Width the image would have, pixels.
+        width: f64,
+        /// Height, pixels.
+        height: f64,
+        /// What would fit (the largest scale, or why none does).
+        advice: String,
+    },
     /// Writing the file failed.
     #[error("{file}: cannot write: {message}")]
     Io {
@@ -160,6 +181,9 @@ const REGION_COLORS: [[u8; 3]; 6] = [
 ];
 const MARGIN_MM: f64 = 20.0;
 
+/// Largest image side, pixels (an 8000 x 8000 RGB image is 192 MB).
+pub const MAX_IMAGE_PIXELS: u32 = 8000;
+
 /// Renders the tree.
 pub fn render(tree: &VesselTree, opts: &PlotOptions) -> Result<Image, PlotError> {
     let ppm = opts.pixels_per_mm;
@@ -200,8 +224,37 @@ pub fn render(tree: &VesselTree, opts: &PlotOptions) -> Result<Image, PlotError>
         width_f = width_f.max(title.chars().count() as f64 * 16.0 + 20.0);
     }
     let height_f = (hi.1 - lo.1 + 2.0 * MARGIN_MM) * ppm + title_room;
-    if !(ppm.is_finite() && ppm > 0.0 && width_f <= 8000.0 && height_f <= 8000.0) {
+    if !(ppm.is_finite() && ppm > 0.0) {
         return Err(PlotError::Scale(ppm));
+    }
+    let max = MAX_IMAGE_PIXELS as f64;
+    if !(width_f <= max && height_f <= max) {
+        // The scale that would fit, so that the message says whether the scale or the tree (or
+        // a label too long for any image) is to blame.
+        let title_w = if opts.labels {
+            title.chars().count() as f64 * 16.0 + 20.0
+        } else {
+            0.0
+        };
+        let fit = ((max - label_room) / (hi.0 - lo.0 + 2.0 * MARGIN_MM))
+            .min((max - title_room) / (hi.1 - lo.1 + 2.0 * MARGIN_MM));
+        let advice = if title_w > max || label_room >= max {
+            "the title or a region label is too long for any image".to_string()
+        } else {
+            format!(
+                "use pixels_per_mm <= {:.3}",
+                (fit * 1000.0).floor() / 1000.0
+            )
+        };
+        return Err(PlotError::TooLarge {
+            plane: plane.name(),
+            extent_u_mm: hi.0 - lo.0,
+            extent_v_mm: hi.1 - lo.1,
+            pixels_per_mm: ppm,
+            width: width_f,
+            height: height_f,
+            advice,
+        });
     }
     let (width, height) = (width_f.ceil() as u32, height_f.ceil() as u32);
     let mut img = Image::new(width, height, BACKGROUND);

@@ -1,25 +1,52 @@
 //! Import of centerlines exported by 3D Slicer's VMTK "Extract Centerline" module as markups
-//! curve JSON (`*.mrk.json`, schema `markups-schema-v1.0.0`, also accepting later 1.x schemas).
+//! curve JSON (`*.mrk.json`, markups schema v1.0.x).
 //!
 //! # What is read
+//!
+//! The file's `@schema` must be the 3D Slicer markups schema v1.0.x: Slicer writes
+//! [`MARKUPS_SCHEMA`]; its v1.0.0-v1.0.2 siblings, any later v1.0 patch, the `main` instead of
+//! the `master` branch, another letter case and any number of trailing `#` are accepted too
+//! (Slicer's own reader also ignores case and the `#`). A missing or other `@schema` (another
+//! format, a v1.1 or v2 schema) is an error ([`SlicerError::Schema`]) rather than a guess at
+//! fields whose meaning may have changed.
 //!
 //! A markups file holds a `markups` array; each entry of `"type": "Curve"` becomes one centerline
 //! curve: the `position` of every control point (mm) and the per-point `Radius` measurement
 //! (`measurements[] { "name": "Radius", "controlPointValues": [...] }`, one value per control
 //! point). `coordinateSystem` may be `"LPS"` (Slicer's file default, also assumed when the field
 //! is absent) or `"RAS"`, which is converted to LPS by negating x and y; `coordinateUnits` must be
-//! `"mm"` if present. Other fields (display, orientation, labels) are ignored.
+//! `"mm"` if present. Other fields (display, orientation, labels) are ignored. Coordinates must
+//! lie within +-[`crate::MAX_COORDINATE_MM`] and radii in (0, [`crate::MAX_RADIUS_MM`]] mm, the
+//! tree validation's anatomical bounds, so that a unit or export error is reported here, naming
+//! the control point.
 //!
 //! # From curves to branches
 //!
 //! [`curves_to_branches`] takes named curves in order; the first becomes the root and every later
-//! curve is attached to the earlier curve whose centerline passes closest to one of its ends:
-//! if the curve's last point is the closer end, the curve is reversed (VMTK may write a branch
-//! from outlet to inlet), so every branch runs away from its parent. The take-off is the arc
-//! length of the closest point on the parent. The curve's first point must lie inside the
-//! parent's lumen there (distance <= parent radius); otherwise the import fails with
-//! [`SlicerError::Detached`], naming the curve and the distance. Consecutive duplicate points
-//! (which VMTK emits at junctions) are dropped. The result is plain branches: standard names are
+//! curve is attached to one earlier curve, its parent:
+//!
+//! - **Candidates.** If the curve has a standard branch name and one of its standard parents
+//!   ([`names::standard_parents`]: e.g. the abdominal aorta for both common iliacs, the arch or
+//!   the BCT for the LCCA) is among the earlier curves, only those standard parents are
+//!   candidates: at a bifurcation the siblings start at the same point, and which of them is
+//!   nearest is floating-point noise. Otherwise every earlier curve is a candidate.
+//! - **Direction.** The end of the curve nearer to a candidate's centerline is its start: if it
+//!   is the last point, the curve is reversed (VMTK may write a branch from outlet to inlet), so
+//!   every branch runs away from its parent.
+//! - **Choice.** The start must lie inside a candidate's lumen (distance to its centerline <= its
+//!   radius there); otherwise the import fails with [`SlicerError::Detached`] (naming the nearest
+//!   candidate and the distance). With standard parents the nearest containing one wins (ties:
+//!   the order of [`names::standard_parents`]). Without, a candidate whose closest point is *not
+//!   its own start* (arc length on it greater than its first radius) is preferred, since a curve
+//!   that leaves from another curve's first point is that curve's sibling, not its child; then
+//!   the nearest; exact ties go to the alphabetically first name.
+//!
+//! The take-off is the arc length of the closest point on the parent. Consecutive duplicate
+//! points (which VMTK emits at junctions) are dropped.
+//!
+//! [`import_warnings`] then checks what an import cannot reject outright: branch names that are
+//! not standard (with the closest standard name), standard branches that are missing, and
+//! right/left pairs on the wrong sides (RAS coordinates labelled LPS). The result is plain branches: standard names are
 //! up to the caller (the CLI names each file's curve), and a full tree additionally needs an
 //! insertion and regions ([`crate::generator::default_insertion`],
 //! [`crate::generator::standard_regions`]).
@@ -32,7 +59,12 @@ use std::path::Path;
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
-use crate::model::Branch;
+use crate::model::{Branch, names};
+use crate::{MAX_COORDINATE_MM, MAX_RADIUS_MM};
+
+/// The `@schema` that 3D Slicer writes into markups files (still naming the old `master`
+/// branch, for compatibility with Slicer < 5.1).
+pub const MARKUPS_SCHEMA: &str = "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/Resources/Schema/markups-schema-v1.0.3.json#";
 
 /// Why a markups file could not be imported. Every variant names the file (as given) and,
 /// where it applies, the markup (by index and name) and the control point (from 0).
@@ -66,6 +98,17 @@ pub enum SlicerError {
         file: String,
         /// The markup types found, comma-separated (or `none`).
         found: String,
+    },
+    /// The `@schema` is missing or not the 3D Slicer markups schema v1.0.x.
+    #[error(
+        "{file}: {problem}; supported: the 3D Slicer markups schema v1.0.x (\"{MARKUPS_SCHEMA}\" \
+         or its v1.0.0-v1.0.2 siblings)"
+    )]
+    Schema {
+        /// File name.
+        file: String,
+        /// What was found (`no "@schema" field`, `"@schema" ... is version 2.0.0`, ...).
+        problem: String,
     },
     /// Unsupported `coordinateSystem`.
     #[error("{file}: markup {markup}: coordinateSystem \"{found}\" is not \"LPS\" or \"RAS\"")]
@@ -131,9 +174,10 @@ pub enum SlicerError {
         /// Radius values.
         values: usize,
     },
-    /// A radius that is not a positive finite number.
+    /// A radius that is not in (0, [`MAX_RADIUS_MM`]] mm (NaN and infinity included).
     #[error(
-        "{file}: markup {markup} control point {point}: radius {value} mm is not a positive finite number"
+        "{file}: markup {markup} control point {point}: radius {value:?} mm is outside the \
+         anatomical range 0 < radius <= {MAX_RADIUS_MM:?} mm"
     )]
     BadRadius {
         /// File name.
@@ -145,7 +189,8 @@ pub enum SlicerError {
         /// The value found.
         value: f64,
     },
-    /// A curve does not start (or end) inside any earlier curve's lumen.
+    /// A curve does not start (or end) inside any candidate parent's lumen (see the module
+    /// docs: with a standard name, only its standard parents are candidates).
     #[error(
         "curve \"{branch}\" ({file}): its nearest end is {distance_mm:.2} mm from the centerline of \
          \"{nearest}\", outside that lumen (radius {radius_mm:.2} mm); list the parent curve first or fix the export"
@@ -190,8 +235,43 @@ pub struct Curve {
 
 #[derive(Deserialize)]
 struct MarkupsFile {
+    #[serde(rename = "@schema", default)]
+    schema: Option<serde_json::Value>,
     #[serde(default)]
     markups: Vec<Markup>,
+}
+
+/// Why an `@schema` value is not the markups schema v1.0.x, or `None` if it is.
+fn schema_problem(schema: Option<&serde_json::Value>) -> Option<String> {
+    let Some(value) = schema else {
+        return Some("no \"@schema\" field".to_string());
+    };
+    let Some(text) = value.as_str() else {
+        return Some(format!("\"@schema\" {value} is not a string"));
+    };
+    let lower = text.to_ascii_lowercase();
+    let url = lower.trim_end_matches('#');
+    let tail = "/modules/loadable/markups/resources/schema/markups-schema-v";
+    let version = url
+        .rsplit_once("markups-schema-v")
+        .and_then(|(_, v)| v.strip_suffix(".json"))
+        .map(str::to_string);
+    let from_slicer = ["master", "main"].iter().any(|branch| {
+        url.starts_with(&format!(
+            "https://raw.githubusercontent.com/slicer/slicer/{branch}{tail}"
+        ))
+    });
+    let patch = version
+        .as_deref()
+        .and_then(|v| v.strip_prefix("1.0."))
+        .is_some_and(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()));
+    match (from_slicer, version) {
+        (true, Some(_)) if patch => None,
+        (true, Some(v)) => Some(format!("\"@schema\" is markups schema version {v}")),
+        _ => Some(format!(
+            "\"@schema\" \"{text}\" is not a 3D Slicer markups schema"
+        )),
+    }
 }
 
 #[derive(Deserialize)]
@@ -234,6 +314,12 @@ pub fn parse_markups(text: &str, source_name: &str) -> Result<Vec<Curve>, Slicer
         column: e.column(),
         message: e.to_string(),
     })?;
+    if let Some(problem) = schema_problem(file.schema.as_ref()) {
+        return Err(SlicerError::Schema {
+            file: source_name.to_string(),
+            problem,
+        });
+    }
     let mut curves = Vec::new();
     for (index, m) in file.markups.iter().enumerate() {
         if m.kind != "Curve" {
@@ -311,7 +397,12 @@ pub fn parse_markups(text: &str, source_name: &str) -> Result<Vec<Curve>, Slicer
             if let Some(v) = pos.iter().find(|v| !v.is_finite()) {
                 return Err(bad(format!("position component {v} is not finite")));
             }
-            if !(r.is_finite() && r > 0.0) {
+            if let Some(v) = pos.iter().find(|v| v.abs() > MAX_COORDINATE_MM) {
+                return Err(bad(format!(
+                    "position component {v:?} mm is outside the anatomical bounds (|coordinate| <= {MAX_COORDINATE_MM:?} mm)"
+                )));
+            }
+            if !(r.is_finite() && r > 0.0 && r <= MAX_RADIUS_MM) {
                 return Err(SlicerError::BadRadius {
                     file: err_file(),
                     markup: label,
@@ -397,7 +488,8 @@ pub fn branch_name_from(text: &str) -> String {
 }
 
 /// Links named curves into branches (see the module docs): the first is the root, every later one
-/// takes off from the earlier branch closest to one of its ends.
+/// takes off from an earlier one, chosen by the standard topology where the names are standard
+/// and by the sibling-aware nearest rule otherwise.
 pub fn curves_to_branches(curves: Vec<(String, Curve)>) -> Result<Vec<Branch>, SlicerError> {
     if curves.is_empty() {
         return Err(SlicerError::Empty);
@@ -420,31 +512,75 @@ pub fn curves_to_branches(curves: Vec<(String, Curve)>) -> Result<Vec<Branch>, S
             });
             continue;
         }
-        let first = closest_on(&branches, &curve.points_mm[0]);
-        let last = closest_on(
+        let standard: Vec<usize> = names::standard_parents(&name)
+            .unwrap_or(&[])
+            .iter()
+            .filter_map(|p| branches.iter().position(|b| b.name == *p))
+            .collect();
+        let by_standard = !standard.is_empty();
+        let candidates: Vec<usize> = if by_standard {
+            standard
+        } else {
+            (0..branches.len()).collect()
+        };
+        let first = hits_on(&branches, &candidates, &curve.points_mm[0]);
+        let last = hits_on(
             &branches,
+            &candidates,
             curve.points_mm.last().unwrap_or(&curve.points_mm[0]),
         );
-        let hit = if last.distance_mm < first.distance_mm {
+        let nearest = |hits: &[Hit]| {
+            hits.iter()
+                .map(|h| h.distance_mm)
+                .fold(f64::INFINITY, f64::min)
+        };
+        let hits = if nearest(&last) < nearest(&first) {
             curve.points_mm.reverse();
             curve.radii_mm.reverse();
             last
         } else {
             first
         };
-        if hit.distance_mm > hit.radius_mm {
+        let inside: Vec<&Hit> = hits
+            .iter()
+            .filter(|h| h.distance_mm <= h.radius_mm)
+            .collect();
+        let chosen = if by_standard {
+            // Candidates are in the order of `standard_parents`; `min_by` keeps the first of equals.
+            inside
+                .iter()
+                .min_by(|a, b| a.distance_mm.total_cmp(&b.distance_mm))
+                .copied()
+        } else {
+            inside
+                .iter()
+                .min_by(|a, b| {
+                    let own_start = |h: &Hit| h.arclength_mm <= branches[h.branch].radii_mm[0];
+                    own_start(a)
+                        .cmp(&own_start(b))
+                        .then(a.distance_mm.total_cmp(&b.distance_mm))
+                        .then_with(|| branches[a.branch].name.cmp(&branches[b.branch].name))
+                })
+                .copied()
+        };
+        let Some(hit) = chosen else {
+            let near = hits
+                .iter()
+                .min_by(|a, b| a.distance_mm.total_cmp(&b.distance_mm))
+                .expect("at least one candidate");
             return Err(SlicerError::Detached {
                 file: curve.source,
                 branch: name,
-                nearest: branches[hit.branch].name.clone(),
-                distance_mm: hit.distance_mm,
-                radius_mm: hit.radius_mm,
+                nearest: branches[near.branch].name.clone(),
+                distance_mm: near.distance_mm,
+                radius_mm: near.radius_mm,
             });
-        }
+        };
+        let (parent, takeoff_mm) = (branches[hit.branch].name.clone(), hit.arclength_mm);
         branches.push(Branch {
             name,
-            parent: Some(branches[hit.branch].name.clone()),
-            takeoff_mm: hit.arclength_mm,
+            parent: Some(parent),
+            takeoff_mm,
             points_mm: curve.points_mm,
             radii_mm: curve.radii_mm,
         });
@@ -452,6 +588,7 @@ pub fn curves_to_branches(curves: Vec<(String, Curve)>) -> Result<Vec<Branch>, S
     Ok(branches)
 }
 
+#[derive(Debug, Clone, Copy)]
 struct Hit {
     branch: usize,
     arclength_mm: f64,
@@ -459,37 +596,211 @@ struct Hit {
     radius_mm: f64,
 }
 
-/// Closest centerline point over all branches (brute force: imports are small and one-off).
-fn closest_on(branches: &[Branch], p: &Point3<f64>) -> Hit {
-    let mut best = Hit {
-        branch: 0,
-        arclength_mm: 0.0,
-        distance_mm: f64::INFINITY,
-        radius_mm: 0.0,
-    };
-    for (bi, b) in branches.iter().enumerate() {
-        let mut s = 0.0;
-        for (j, w) in b.points_mm.windows(2).enumerate() {
-            let ab = w[1] - w[0];
-            let len = ab.norm();
-            let t = if len > 0.0 {
-                ((p - w[0]).dot(&ab) / (len * len)).clamp(0.0, 1.0)
-            } else {
-                0.0
+/// The closest centerline point of each candidate branch (brute force: imports are small and
+/// one-off), in the candidates' order.
+fn hits_on(branches: &[Branch], candidates: &[usize], p: &Point3<f64>) -> Vec<Hit> {
+    candidates
+        .iter()
+        .map(|&bi| {
+            let b = &branches[bi];
+            let mut best = Hit {
+                branch: bi,
+                arclength_mm: 0.0,
+                distance_mm: f64::INFINITY,
+                radius_mm: 0.0,
             };
-            let d = (w[0] + ab * t - p).norm();
-            if d < best.distance_mm {
-                best = Hit {
-                    branch: bi,
-                    arclength_mm: s + t * len,
-                    distance_mm: d,
-                    radius_mm: b.radii_mm[j] + (b.radii_mm[j + 1] - b.radii_mm[j]) * t,
+            let mut s = 0.0;
+            for (j, w) in b.points_mm.windows(2).enumerate() {
+                let ab = w[1] - w[0];
+                let len = ab.norm();
+                let t = if len > 0.0 {
+                    ((p - w[0]).dot(&ab) / (len * len)).clamp(0.0, 1.0)
+                } else {
+                    0.0
                 };
+                let d = (w[0] + ab * t - p).norm();
+                if d < best.distance_mm {
+                    best = Hit {
+                        branch: bi,
+                        arclength_mm: s + t * len,
+                        distance_mm: d,
+                        radius_mm: b.radii_mm[j] + (b.radii_mm[j + 1] - b.radii_mm[j]) * t,
+                    };
+                }
+                s += len;
             }
-            s += len;
+            best
+        })
+        .collect()
+}
+
+/// Something an import accepted that is probably not what was meant ([`import_warnings`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ImportWarning {
+    /// A branch name that is not one of [`names::ALL`].
+    #[error(
+        "branch \"{branch}\" is not a standard branch name{}",
+        match suggestion {
+            Some(s) => format!(" (did you mean \"{s}\"?)"),
+            None => String::new(),
+        }
+    )]
+    UnknownName {
+        /// The name as imported.
+        branch: String,
+        /// The closest standard name, if one is close: the same letters up to case and
+        /// separators, a spelled-out or common abbreviated name (`right_common_carotid`,
+        /// `lcia`), or a name of 6 or more letters at most two edits from a standard one.
+        suggestion: Option<&'static str>,
+    },
+    /// Standard branches that no curve is named after.
+    #[error(
+        "standard branches missing: {} (a vessel tree needs at least right_common_femoral, \
+         descending_thoracic_aorta, rcca, rica, lcca and lica; otherwise a centerline set is written)",
+        missing.join(", ")
+    )]
+    MissingStandard {
+        /// The missing names, in the order of [`names::ALL`].
+        missing: Vec<&'static str>,
+    },
+    /// A right/left pair on the wrong sides: in LPS the left branch lies at larger x.
+    #[error(
+        "\"{left}\" (mean x {left_x_mm:.1} mm) lies to the right of \"{right}\" (mean x \
+         {right_x_mm:.1} mm), but in LPS x grows towards the patient's left: the anatomy looks \
+         mirrored; check the files' coordinateSystem (RAS coordinates labelled LPS?)"
+    )]
+    Mirrored {
+        /// The right branch's name.
+        right: &'static str,
+        /// The left branch's name.
+        left: &'static str,
+        /// Mean x of the right branch's points, LPS mm.
+        right_x_mm: f64,
+        /// Mean x of the left branch's points, LPS mm.
+        left_x_mm: f64,
+    },
+}
+
+/// Checks imported branches for what is accepted but probably wrong: non-standard names (with a
+/// suggestion), missing standard branches, and right/left pairs ([`names::RIGHT_LEFT_PAIRS`])
+/// whose left branch does not lie at larger x than the right one (mean x of the points). The
+/// warnings come in that order, names in branch order, pairs in the order of the table.
+pub fn import_warnings(branches: &[Branch]) -> Vec<ImportWarning> {
+    let mut out = Vec::new();
+    for b in branches {
+        if !names::ALL.contains(&b.name.as_str()) {
+            out.push(ImportWarning::UnknownName {
+                branch: b.name.clone(),
+                suggestion: closest_standard_name(&b.name),
+            });
         }
     }
-    best
+    let missing: Vec<&'static str> = names::ALL
+        .iter()
+        .copied()
+        .filter(|n| !branches.iter().any(|b| b.name == *n))
+        .collect();
+    if !missing.is_empty() {
+        out.push(ImportWarning::MissingStandard { missing });
+    }
+    let mean_x = |name: &str| {
+        branches
+            .iter()
+            .find(|b| b.name == name)
+            .map(|b| b.points_mm.iter().map(|p| p.x).sum::<f64>() / b.points_mm.len().max(1) as f64)
+    };
+    for (right, left) in names::RIGHT_LEFT_PAIRS {
+        if let (Some(right_x_mm), Some(left_x_mm)) = (mean_x(right), mean_x(left))
+            && left_x_mm <= right_x_mm
+        {
+            out.push(ImportWarning::Mirrored {
+                right,
+                left,
+                right_x_mm,
+                left_x_mm,
+            });
+        }
+    }
+    out
+}
+
+/// Spelled-out names of the abbreviated standard branches (after [`normalize_name`], without a
+/// trailing `_artery`).
+const ALIASES: [(&str, &str); 18] = [
+    ("rcia", names::RIGHT_COMMON_ILIAC),
+    ("reia", names::RIGHT_EXTERNAL_ILIAC),
+    ("rcfa", names::RIGHT_COMMON_FEMORAL),
+    ("lcia", names::LEFT_COMMON_ILIAC),
+    ("leia", names::LEFT_EXTERNAL_ILIAC),
+    ("lcfa", names::LEFT_COMMON_FEMORAL),
+    ("brachiocephalic", names::BCT),
+    ("brachiocephalic_trunk", names::BCT),
+    ("right_subclavian", names::RSA),
+    ("right_common_carotid", names::RCCA),
+    ("right_internal_carotid", names::RICA),
+    ("right_external_carotid", names::RECA),
+    ("left_subclavian", names::LSA),
+    ("left_common_carotid", names::LCCA),
+    ("left_internal_carotid", names::LICA),
+    ("left_external_carotid", names::LECA),
+    ("descending_aorta", names::DESCENDING_AORTA),
+    ("thoracic_aorta", names::DESCENDING_AORTA),
+];
+
+/// Lower case, runs of non-alphanumerics as one `_`, no leading or trailing `_`.
+fn normalize_name(name: &str) -> String {
+    let mut out = String::with_capacity(name.len());
+    for c in name.chars() {
+        if c.is_ascii_alphanumeric() {
+            out.push(c.to_ascii_lowercase());
+        } else if !out.ends_with('_') {
+            out.push('_');
+        }
+    }
+    out.trim_matches('_').to_string()
+}
+
+/// The standard name `name` was probably meant to be (see [`ImportWarning::UnknownName`]).
+pub fn closest_standard_name(name: &str) -> Option<&'static str> {
+    let n = normalize_name(name);
+    let n = n.strip_suffix("_artery").unwrap_or(&n);
+    if let Some(s) = names::ALL.iter().find(|s| **s == n) {
+        return Some(s);
+    }
+    if let Some((_, s)) = ALIASES.iter().find(|(alias, _)| *alias == n) {
+        return Some(s);
+    }
+    // Two edits catch a typo in a spelled-out name. Not in the 3-4 letter abbreviations: there
+    // one letter is another vessel (`lcia` is the left common iliac, one edit from `lcca`).
+    if n.len() < 6 {
+        return None;
+    }
+    names::ALL
+        .iter()
+        .filter(|s| s.len() >= 6)
+        .map(|s| (edit_distance(n, s), *s))
+        .filter(|(d, _)| *d <= 2)
+        .min_by_key(|(d, _)| *d)
+        .map(|(_, s)| s)
+}
+
+/// Levenshtein distance (bytes; names are ASCII after [`normalize_name`]).
+fn edit_distance(a: &str, b: &str) -> usize {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.iter().enumerate() {
+        let mut diag = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let next = (row[j + 1] + 1)
+                .min(row[j] + 1)
+                .min(diag + usize::from(ca != cb));
+            diag = row[j + 1];
+            row[j + 1] = next;
+        }
+    }
+    row[b.len()]
 }
 
 /// A set of centerline branches that is not (yet) a whole tree: the output of `hmmarl vessel

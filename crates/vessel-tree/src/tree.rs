@@ -20,6 +20,16 @@ pub const UNIT_TOLERANCE: f64 = 1e-6;
 /// last bits. Queries clamp arc lengths to the branch, so the excess has no effect.
 pub const ARCLENGTH_TOLERANCE_MM: f64 = 1e-6;
 
+/// Largest accepted |coordinate| (mm, each axis). A body is under 2.5 m long and a scanner's
+/// patient frame puts its origin within the table travel (about 2 m), so anything farther from
+/// the origin is a unit or export error; the bound also keeps every derived figure (extents,
+/// voxel grids, image sizes, squared distances) far from overflow and precision loss.
+pub const MAX_COORDINATE_MM: f64 = 5000.0;
+
+/// Largest accepted lumen radius (mm). The aorta's radius is 8.5-15 mm in the shipped anatomies
+/// and even a giant aortic aneurysm stays under 50 mm (10 cm diameter).
+pub const MAX_RADIUS_MM: f64 = 50.0;
+
 /// One centerline segment as a tapered tube: axis `a + t ab`, radius `ra + t dr`, t in [0, 1].
 #[derive(Debug, Clone)]
 pub(crate) struct Segment {
@@ -83,6 +93,14 @@ fn check_point(branch: &str, point: usize, p: &Point3<f64>) -> Result<(), TreeEr
                 value,
             });
         }
+        if value.abs() > MAX_COORDINATE_MM {
+            return Err(TreeError::CoordinateOutOfRange {
+                branch: branch.to_owned(),
+                point,
+                axis,
+                value,
+            });
+        }
     }
     Ok(())
 }
@@ -114,6 +132,13 @@ fn check_branch_geometry(b: &Branch) -> Result<Vec<f64>, TreeError> {
         }
         if r <= 0.0 {
             return Err(TreeError::NonPositiveRadius {
+                branch: name.clone(),
+                point: i,
+                radius_mm: r,
+            });
+        }
+        if r > MAX_RADIUS_MM {
+            return Err(TreeError::RadiusOutOfRange {
                 branch: name.clone(),
                 point: i,
                 radius_mm: r,
@@ -155,7 +180,8 @@ impl VesselTree {
     ///
     /// Checks, in this order (the first failure is returned): every branch's own geometry in
     /// list order (non-empty unique name, at least 2 points, as many radii as points, finite
-    /// coordinates and radii, positive radii, no zero-length segment); exactly one root; every
+    /// coordinates within +-[`MAX_COORDINATE_MM`], radii in (0, [`MAX_RADIUS_MM`]], no
+    /// zero-length segment); exactly one root; every
     /// parent exists; no parent cycle; every parent listed before its children; root take-off 0;
     /// every take-off within the parent and the child's first point inside the parent's lumen
     /// there; the insertion; the regions. See `assets/vessels/README.md` for the full rules.

@@ -254,6 +254,43 @@ fn non_positive_radius() {
 }
 
 #[test]
+fn coordinate_out_of_range() {
+    let (e, msg) = tree_err(&edit("[-20.0, 10.0, 60.0]", "[-20.0, 10.0, -5000.5]"));
+    assert_eq!(
+        e,
+        TreeError::CoordinateOutOfRange {
+            branch: "tip".into(),
+            point: 1,
+            axis: 'z',
+            value: -5000.5
+        }
+    );
+    assert_eq!(
+        msg,
+        "patient-x.json: branch \"tip\" point 1: coordinate z = -5000.5 mm is outside the \
+         anatomical bounds (|coordinate| <= 5000.0 mm)"
+    );
+}
+
+#[test]
+fn radius_out_of_range() {
+    let (e, msg) = tree_err(&edit("[10.0, 10.0, 10.0]", "[10.0, 50.5, 10.0]"));
+    assert_eq!(
+        e,
+        TreeError::RadiusOutOfRange {
+            branch: "trunk".into(),
+            point: 1,
+            radius_mm: 50.5
+        }
+    );
+    assert_eq!(
+        msg,
+        "patient-x.json: branch \"trunk\" point 1: radius 50.5 mm is outside the anatomical \
+         bounds (0 < radius <= 50.0 mm)"
+    );
+}
+
+#[test]
 fn duplicate_name() {
     let (e, msg) = tree_err(&edit("\"name\": \"tip\"", "\"name\": \"side\""));
     assert_eq!(
