@@ -89,6 +89,14 @@ pub enum DriverError {
     /// The firmware halted (kill, M112 or a fatal error line).
     #[error("firmware halted: {0}")]
     FirmwareHalted(String),
+    /// Not one byte came back during the handshake. Marlin halted by `kill()` (M112 or a fatal
+    /// error) looks exactly like this: it prints its halt message once, disables interrupts and
+    /// answers nothing until it is reset, so a host that connects later only sees silence.
+    #[error("the board sent nothing at all within {waited_ms} ms")]
+    NoReply {
+        /// How long the host waited.
+        waited_ms: u64,
+    },
     /// The firmware rebooted (`start`) after the handshake: position is lost.
     #[error("firmware restarted unexpectedly; position lost")]
     FirmwareRestarted,
@@ -187,6 +195,9 @@ pub struct LinkStatus {
     pub capabilities: Vec<(String, bool)>,
     /// Counters.
     pub stats: LinkStats,
+    /// Bytes received from the firmware (total): tells a silent board from one that answers
+    /// with something the handshake does not accept.
+    pub bytes_received: u64,
     /// Whether the I/O thread has exited.
     pub finished: bool,
 }
@@ -336,7 +347,17 @@ impl Driver {
         self.wait_until("M110 acknowledgement", left(deadline), |s| {
             s.confirmed_line.is_some() && s.next_line >= 1 && s.idle()
         })
-        .map_err(|e| fail("M110", e))?;
+        .map_err(|e| match e {
+            // A halted firmware is silent: say so instead of a bare timeout, so the caller can
+            // tell the operator that the board may need a reset.
+            DriverError::Timeout { .. } if self.shared.lock().bytes_received == 0 => {
+                DriverError::NoReply {
+                    waited_ms: self.cfg.handshake_timeout.as_millis() as u64,
+                }
+            }
+            DriverError::FirmwareHalted(_) | DriverError::NoReply { .. } => e,
+            e => fail("M110", e),
+        })?;
         self.send_lines(vec!["M115".into()]);
         self.wait_until("M115 reply", left(deadline), |s| {
             s.firmware_info.is_some() && s.idle()
@@ -595,6 +616,7 @@ struct IoThread {
     last_rx: Instant,
     last_probe: Instant,
     rx_line: Vec<u8>,
+    bytes_received: u64,
     received_lines: u64,
     stats: LinkStats,
     position_reports: u64,
@@ -635,6 +657,7 @@ impl IoThread {
             last_rx: Instant::now(),
             last_probe: Instant::now(),
             rx_line: Vec::new(),
+            bytes_received: 0,
             received_lines: 0,
             stats: LinkStats::default(),
             position_reports: 0,
@@ -654,6 +677,7 @@ impl IoThread {
         s.confirmed_line = u32::try_from(self.confirmed).ok();
         s.next_line = self.next_line;
         s.received_lines = self.received_lines;
+        s.bytes_received = self.bytes_received;
         s.untransmitted = self.next_line.saturating_sub(self.send_cursor) as usize;
         s.in_flight = self.in_flight.len();
         s.position_reports = self.position_reports;
@@ -698,6 +722,7 @@ impl IoThread {
                 Ok(0) => self.fail(DriverError::Disconnected("end of file".into())),
                 Ok(n) => {
                     self.last_rx = Instant::now();
+                    self.bytes_received += n as u64;
                     for &b in &buf[..n] {
                         if b == b'\n' {
                             let line = String::from_utf8_lossy(&self.rx_line).to_string();

@@ -198,19 +198,22 @@ pub struct RobotModel {
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     /// The file could not be read.
-    #[error("cannot read robot model {path}: {source}")]
+    // The OS error is part of the message and deliberately not a `source`: error reporters
+    // that print the chain (anyhow's `{:#}`) would print it twice.
+    #[error("cannot read robot model {path}: {reason}")]
     Io {
         /// The file.
         path: PathBuf,
         /// The OS error.
-        source: std::io::Error,
+        reason: std::io::Error,
     },
-    /// TOML syntax error, unknown or missing field, wrong type (message names line and column).
+    /// TOML syntax error, unknown or missing field, wrong type.
     #[error("robot model {origin}: {message}")]
     Parse {
         /// File name or "<string>".
         origin: String,
-        /// toml's message, with the line, column and field.
+        /// `line L, column C: ` (when the parser knows where) and what is wrong, in the
+        /// file's terms (tables, numbers), not the loader's Rust types.
         message: String,
     },
     /// A field has a value that makes no sense.
@@ -227,12 +230,73 @@ pub enum ModelError {
 
 const AXIS_LETTERS: &str = "XYZABCUVWIJK";
 
+/// One line for a TOML error: where (line and column, once) and what, without toml's source
+/// excerpt (several lines) and in the file's terms.
+fn toml_message(text: &str, e: &toml::de::Error) -> String {
+    let what = in_file_terms(e.message());
+    // A missing field's span is the whole enclosing table, often the whole file: its start
+    // (line 1, column 1) would point at something unrelated.
+    let located = e
+        .span()
+        .filter(|s| !(what.starts_with("missing field") && s.start == 0));
+    match located {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+            format!("line {line}, column {column}: {what}")
+        }
+        None => what,
+    }
+}
+
+/// Rewrites serde's expectations, which name the loader's Rust types (`expected struct
+/// TranslationFile`, `expected f64`), in the terms of the TOML file being edited.
+pub(crate) fn in_file_terms(message: &str) -> String {
+    let words: Vec<&str> = message.split(' ').collect();
+    let mut out: Vec<String> = Vec::with_capacity(words.len());
+    let mut i = 0;
+    while i < words.len() {
+        let w = words[i];
+        let core = w.trim_end_matches([',', '.', ';', ')']);
+        let tail = &w[core.len()..];
+        let replaced = match core {
+            "struct" | "enum" if i + 1 < words.len() => {
+                let next = words[i + 1];
+                let name = next.trim_end_matches([',', '.', ';', ')']);
+                let tail = &next[name.len()..];
+                i += 2;
+                let term = if core == "struct" {
+                    "a table"
+                } else {
+                    "a name in quotes"
+                };
+                out.push(format!("{term}{tail}"));
+                continue;
+            }
+            "f32" | "f64" => "a number",
+            "u8" | "u16" | "u32" | "u64" | "u128" | "usize" => "a whole number >= 0",
+            "i8" | "i16" | "i32" | "i64" | "i128" | "isize" => "a whole number",
+            "sequence" => "array",
+            "map" => "table",
+            _ => {
+                out.push(w.to_string());
+                i += 1;
+                continue;
+            }
+        };
+        out.push(format!("{replaced}{tail}"));
+        i += 1;
+    }
+    out.join(" ")
+}
+
 impl RobotModel {
     /// Reads and validates a model file.
     pub fn load(path: &Path) -> Result<RobotModel, ModelError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
+        let text = std::fs::read_to_string(path).map_err(|reason| ModelError::Io {
             path: path.to_path_buf(),
-            source,
+            reason,
         })?;
         RobotModel::parse(&text, &path.display().to_string())
     }
@@ -241,7 +305,7 @@ impl RobotModel {
     pub fn parse(text: &str, origin: &str) -> Result<RobotModel, ModelError> {
         let file: ModelFile = toml::from_str(text).map_err(|e| ModelError::Parse {
             origin: origin.to_string(),
-            message: e.to_string(),
+            message: toml_message(text, &e),
         })?;
         let invalid = |field: &str, reason: String| ModelError::Invalid {
             origin: origin.to_string(),
@@ -446,6 +510,53 @@ mod tests {
         let text = STUDY_ROBOT_TOML.replacen("steps_per_mm = 1600.0", "steps_per_mm = -1.0", 1);
         let err = RobotModel::parse(&text, "x.toml").unwrap_err().to_string();
         assert!(err.contains("wire_translation.steps_per_mm"), "{err}");
+    }
+
+    #[test]
+    fn type_errors_use_file_terms_not_loader_type_names() {
+        let text = STUDY_ROBOT_TOML.replace("[wire_translation]", "wire_translation = 5\n[x]");
+        let err = RobotModel::parse(&text, "m.toml").unwrap_err().to_string();
+        let line = text
+            .lines()
+            .position(|l| l == "wire_translation = 5")
+            .unwrap()
+            + 1;
+        assert_eq!(
+            err,
+            format!(
+                "robot model m.toml: line {line}, column 20: invalid type: integer `5`, expected a table"
+            )
+        );
+        let text = STUDY_ROBOT_TOML.replacen("steps_per_mm = 1600.0", "steps_per_mm = \"a\"", 1);
+        let err = RobotModel::parse(&text, "m.toml").unwrap_err().to_string();
+        assert!(err.ends_with("expected a number"), "{err}");
+        assert!(!err.contains("f64") && !err.contains("File"), "{err}");
+        let text = STUDY_ROBOT_TOML.replacen("baud_rate = 250000", "baud_rate = 1.5", 1);
+        let err = RobotModel::parse(&text, "m.toml").unwrap_err().to_string();
+        assert!(err.ends_with("expected a whole number >= 0"), "{err}");
+        // One line, the location once.
+        assert!(
+            !err.contains('\n') && err.matches("line ").count() == 1,
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn missing_file_error_names_the_os_error_once() {
+        let err = RobotModel::load("/nonexistent/robot.toml".as_ref()).unwrap_err();
+        let chain = anyhow_like(&err);
+        assert_eq!(chain.matches("No such file").count(), 1, "{chain}");
+    }
+
+    /// What anyhow's `{:#}` prints: the error and each source after `: `.
+    fn anyhow_like(e: &dyn std::error::Error) -> String {
+        let mut s = e.to_string();
+        let mut cur = e.source();
+        while let Some(c) = cur {
+            s.push_str(&format!(": {c}"));
+            cur = c.source();
+        }
+        s
     }
 
     #[test]

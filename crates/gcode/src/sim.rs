@@ -463,7 +463,7 @@ impl SimMarlin {
                 let word = cmd.split_whitespace().next().unwrap_or("");
                 if !self.silent {
                     match word {
-                        "M112" => self.kill("M112"),
+                        "M112" => self.kill("M112 Shutdown"),
                         "M410" => self.quick_stop(),
                         _ => {}
                     }
@@ -480,7 +480,10 @@ impl SimMarlin {
         self.halted = true;
         // Marlin's kill() disables the steppers: M112 is the last resort, not the safe state.
         self.steppers_enabled = false;
-        self.emit(&format!("Error:Printer halted. kill() called! ({why})"));
+        // Marlin 2.1 `kill()`: the reason as an echo line, then the fixed error line; after
+        // that it disables interrupts and answers nothing until a reset (so does `advance`).
+        self.emit(&format!("echo:{why}"));
+        self.emit("Error:Printer halted. kill() called!");
     }
 
     fn quick_stop(&mut self) {
@@ -810,7 +813,7 @@ impl SimMarlin {
                 self.emit_ok();
             }
             "M112" => {
-                self.kill("M112");
+                self.kill("M112 Shutdown");
             }
             "M113" => {
                 if let Some(s) = param('S') {
