@@ -24,8 +24,11 @@ enum Command {
         /// Vessel tree file (JSON, see assets/vessels/README.md).
         #[arg(long)]
         anatomy: PathBuf,
-        /// Action script (CSV: wire_translation_mm_s, wire_rotation_deg_s,
-        /// catheter_translation_mm_s, catheter_rotation_deg_s; one control step per line).
+        /// Action script (CSV, one control step per line: four finite numbers, the speeds
+        /// wire_translation_mm_s, wire_rotation_deg_s, catheter_translation_mm_s,
+        /// catheter_rotation_deg_s; `#` comments and blank lines are ignored; the first line may
+        /// be exactly that header, comma-separated; speeds above the simulator's limits are
+        /// clipped, with a warning).
         #[arg(long)]
         actions: PathBuf,
         /// Output trace (CSV).
@@ -97,43 +100,106 @@ fn load_network(path: &Path) -> Result<TubeNetwork> {
         .with_context(|| format!("{}: cannot build the lumen", path.display()))
 }
 
-/// Parses an action script. Lines: four numbers separated by commas; blank lines, `#` comments
-/// and one optional header line (starting with a letter) are skipped.
-fn parse_actions(text: &str, file: &str) -> Result<Vec<Action>> {
+/// The one header an action script may start with (the `--actions` help documents it).
+const ACTION_COLUMNS: [&str; 4] = [
+    "wire_translation_mm_s",
+    "wire_rotation_deg_s",
+    "catheter_translation_mm_s",
+    "catheter_rotation_deg_s",
+];
+
+/// One control step of an action script and the line it came from.
+struct ScriptStep {
+    line: usize,
+    speeds: [f64; 4],
+}
+
+/// Parses an action script: lines of four finite numbers separated by commas; blank lines and
+/// `#` comments are skipped; the first line may be the header [`ACTION_COLUMNS`], exactly.
+fn parse_actions(text: &str, file: &str) -> Result<Vec<ScriptStep>> {
     let mut out = Vec::new();
+    let mut first = true;
     for (i, raw) in text.lines().enumerate() {
         let line = raw.split('#').next().unwrap_or("").trim();
         if line.is_empty() {
             continue;
         }
-        if out.is_empty() && line.starts_with(|c: char| c.is_ascii_alphabetic()) {
-            continue; // header
-        }
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        // Only the documented header is skipped: any other line of words (a misspelt header,
+        // `nan,nan,nan,nan`) is reported below rather than silently dropped.
+        if std::mem::take(&mut first) && fields == ACTION_COLUMNS {
+            continue;
+        }
         if fields.len() != 4 {
             bail!(
-                "{file}:{}: expected 4 comma-separated numbers (wire mm/s, wire deg/s, catheter mm/s, catheter deg/s), found {} fields",
+                "{file}:{}: expected 4 comma-separated numbers ({}), found {} fields",
                 i + 1,
+                ACTION_COLUMNS.join(", "),
                 fields.len()
             );
         }
         let mut v = [0.0; 4];
         for (k, f) in fields.iter().enumerate() {
-            v[k] = f
-                .parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite())
-                .with_context(|| {
+            let column = ACTION_COLUMNS[k];
+            let x = f.parse::<f64>().map_err(|_| {
+                let hint = if out.is_empty() {
                     format!(
-                        "{file}:{}: field {} `{f}` is not a finite number",
-                        i + 1,
-                        k + 1
+                        " (the only header allowed is `{}`)",
+                        ACTION_COLUMNS.join(",")
                     )
-                })?;
+                } else {
+                    String::new()
+                };
+                anyhow::anyhow!(
+                    "{file}:{}: column {} ({column}): `{f}` is not a number{hint}",
+                    i + 1,
+                    k + 1
+                )
+            })?;
+            if !x.is_finite() {
+                bail!(
+                    "{file}:{}: column {} ({column}): `{f}` is not a finite number",
+                    i + 1,
+                    k + 1
+                );
+            }
+            v[k] = x;
         }
-        out.push(Action::from_speeds(v));
+        out.push(ScriptStep {
+            line: i + 1,
+            speeds: v,
+        });
+    }
+    if out.is_empty() {
+        bail!("no actions in {file}");
     }
     Ok(out)
+}
+
+/// Warns once per axis about the steps the simulator will clip to its speed limits, so a
+/// script that asks for more than the simulator does is not replayed as if it were obeyed.
+fn warn_clipped(script: &[ScriptStep], params: &SimParams, file: &str) {
+    let limits = [
+        (params.max_translation_mm_s, "mm/s"),
+        (params.max_rotation_deg_s, "deg/s"),
+        (params.max_translation_mm_s, "mm/s"),
+        (params.max_rotation_deg_s, "deg/s"),
+    ];
+    for (k, (limit, unit)) in limits.iter().enumerate() {
+        let over: Vec<&ScriptStep> = script
+            .iter()
+            .filter(|s| s.speeds[k].abs() > limit.abs())
+            .collect();
+        if let Some(first) = over.first() {
+            eprintln!(
+                "warning: {file}: {} exceeds the simulator's limit of {limit} {unit} in {} of {} steps (first at line {}); those steps ran at the limit",
+                ACTION_COLUMNS[k],
+                over.len(),
+                script.len(),
+                first.line
+            );
+        }
+    }
 }
 
 fn run_script(
@@ -155,6 +221,11 @@ fn run_script(
         }
         params.friction_coefficient = mu;
     }
+    warn_clipped(&script, &params, &actions.display().to_string());
+    let script: Vec<Action> = script
+        .iter()
+        .map(|s| Action::from_speeds(s.speeds))
+        .collect();
     let mut sim = Simulator::new(network, devices, params);
     let carm = CArm::default();
     let mut csv = String::from(

@@ -447,6 +447,47 @@ impl DeviceParams {
 }
 
 /// 1-based line of byte offset `pos` in `text`.
+/// Rewrites serde's expectations, which name the loader's Rust types (`expected struct
+/// Stiffness`, `expected f64`), in the terms of the TOML file being edited.
+fn in_file_terms(message: &str) -> String {
+    let words: Vec<&str> = message.split(' ').collect();
+    let mut out: Vec<String> = Vec::with_capacity(words.len());
+    let mut i = 0;
+    while i < words.len() {
+        let w = words[i];
+        let core = w.trim_end_matches([',', '.', ';', ')']);
+        let tail = &w[core.len()..];
+        let term = match core {
+            "struct" | "enum" if i + 1 < words.len() => {
+                let next = words[i + 1];
+                let name = next.trim_end_matches([',', '.', ';', ')']);
+                let tail = &next[name.len()..];
+                let term = if core == "struct" {
+                    "a table"
+                } else {
+                    "a name in quotes"
+                };
+                out.push(format!("{term}{tail}"));
+                i += 2;
+                continue;
+            }
+            "f32" | "f64" => "a number",
+            "u8" | "u16" | "u32" | "u64" | "u128" | "usize" => "a whole number >= 0",
+            "i8" | "i16" | "i32" | "i64" | "i128" | "isize" => "a whole number",
+            "sequence" => "array",
+            "map" => "table",
+            _ => w,
+        };
+        out.push(if term == w {
+            w.to_string()
+        } else {
+            format!("{term}{tail}")
+        });
+        i += 1;
+    }
+    out.join(" ")
+}
+
 fn line_of_offset(text: &str, pos: usize) -> usize {
     1 + text.as_bytes()[..pos.min(text.len())]
         .iter()
@@ -485,7 +526,7 @@ impl DeviceSet {
         let set: DeviceSet = toml::from_str(text).map_err(|e| DeviceFileError {
             file: file.to_string(),
             line: e.span().map(|s| line_of_offset(text, s.start)).unwrap_or(1),
-            message: e.message().to_string(),
+            message: in_file_terms(e.message()),
         })?;
         for (table, dev) in [("guidewire", &set.guidewire), ("catheter", &set.catheter)] {
             if let Err((key, message)) = dev.validate() {
