@@ -6,8 +6,11 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use tracker_ipc::replay::HEADER;
-use tracker_ipc::transport::OperatorSubscriber;
-use tracker_ipc::{CommandKind, Delivery, IpcSettings, ipc};
+use tracker_ipc::transport::{OperatorSubscriber, TipPublisher};
+use tracker_ipc::values::encode_tip;
+use tracker_ipc::{
+    CommandKind, Delivery, DevicePoints, IpcSettings, Source, TrackedTip, ipc, now_ns,
+};
 
 fn hmmarl() -> Command {
     Command::new(env!("CARGO_BIN_EXE_hmmarl"))
@@ -136,7 +139,87 @@ fn replayed_recording_is_echoed_in_order() {
     let mut summary = String::new();
     std::io::Read::read_to_string(&mut stderr, &mut summary).unwrap();
     assert!(
-        summary.contains("received 3 rejected 0 missing 0"),
+        summary.contains("received 3 rejected 0 missing 0 out-of-order 0 future-stamped 0"),
+        "{summary}"
+    );
+    assert_eq!(domain.teardown(), Vec::<String>::new());
+}
+
+#[test]
+fn echo_counts_rejections_apart_marks_future_stamps_and_summarises_on_sigint() {
+    let domain = Domain::new("echosig");
+    let mut echo = hmmarl()
+        .args(["tracker", "echo"])
+        .args(domain.args())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = BufReader::new(echo.stderr.take().unwrap());
+    let mut line = String::new();
+    stderr.read_line(&mut line).unwrap();
+    assert!(line.starts_with("listening on"), "{line}");
+    let settings = domain.settings();
+    let publisher = TipPublisher::<ipc::Service>::new(&settings, &settings.tip_service).unwrap();
+    assert!(publisher.wait_for_subscribers(1, Duration::from_secs(10)));
+    let sample = |sequence: u64, capture_time_ns: u64| TrackedTip {
+        sequence,
+        capture_time_ns,
+        source: Source::Camera,
+        image_size_mm: [100.0, 100.0],
+        guidewire: DevicePoints::new(&[[10.0, 20.0]], 0.9).unwrap(),
+        catheter: DevicePoints::new(&[], 0.0).unwrap(),
+    };
+    publisher.publish(&sample(0, now_ns())).unwrap();
+    let mut bad = encode_tip(&sample(1, now_ns()));
+    bad.reserved = 1;
+    publisher.publish_wire(bad).unwrap();
+    publisher.publish(&sample(2, now_ns())).unwrap();
+    publisher
+        .publish(&sample(3, now_ns() + 60_000_000_000))
+        .unwrap();
+    // 4 is lost: the only missing one.
+    publisher.publish(&sample(5, now_ns())).unwrap();
+    let mut stdout = BufReader::new(echo.stdout.take().unwrap());
+    let mut lines = Vec::new();
+    for _ in 0..5 {
+        let mut l = String::new();
+        stdout.read_line(&mut l).unwrap();
+        lines.push(l);
+    }
+    drop(publisher);
+    let text = lines.concat();
+    assert!(
+        lines[1].contains("#1 rejected: TipSample.reserved (offset 20) must be zero"),
+        "{text}"
+    );
+    assert!(
+        !lines[2].contains("gap"),
+        "a rejected sample is no gap: {text}"
+    );
+    assert!(
+        lines[3].contains("#3 camera age 0.0 us (stamped in the future)"),
+        "{text}"
+    );
+    assert!(
+        !lines[0].contains("future") && !lines[2].contains("future"),
+        "{text}"
+    );
+    assert!(lines[4].contains("(gap 1)"), "{text}");
+    // Interrupted like an operator's Ctrl-C: the summary still comes.
+    let killed = Command::new("kill")
+        .args(["-INT", &echo.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let status = echo.wait().unwrap();
+    let mut summary = String::new();
+    std::io::Read::read_to_string(&mut stderr, &mut summary).unwrap();
+    assert!(status.success(), "{summary}");
+    assert!(
+        summary.contains(
+            "received 4 rejected 1 missing 1 out-of-order 0 future-stamped 1 publishers 1"
+        ),
         "{summary}"
     );
     assert_eq!(domain.teardown(), Vec::<String>::new());

@@ -284,10 +284,22 @@ fn echo(
         .map(|d| seconds("duration-s", d))
         .transpose()?
         .map(|d| start + d);
+    // Ctrl-C (or SIGTERM) is the usual way to stop watching: end the loop and print the
+    // summary rather than die without it. The loop wakes at least every 200 ms to see it.
+    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    {
+        let interrupted = interrupted.clone();
+        ctrlc::set_handler(move || interrupted.store(true, std::sync::atomic::Ordering::SeqCst))
+            .context("installing the SIGINT/SIGTERM handler")?;
+    }
     let mut ages_us = Vec::new();
     let mut first_last: Option<(Instant, Instant)> = None;
     let mut was_stale = false;
     loop {
+        if interrupted.load(std::sync::atomic::Ordering::SeqCst) {
+            eprintln!("interrupted");
+            break;
+        }
         if count.is_some_and(|n| sub.stats().received >= n) {
             break;
         }
@@ -297,7 +309,24 @@ fn echo(
             Some(end) => (end - now).min(Duration::from_millis(200)),
             None => Duration::from_millis(200),
         };
-        match sub.wait(timeout)? {
+        let delivery = match sub.wait(timeout) {
+            Ok(d) => d,
+            Err(e) => {
+                // The signal also interrupts iceoryx2's wait (an error); the handler, which
+                // runs on its own thread, may set the flag a moment later.
+                let deadline = Instant::now() + Duration::from_millis(200);
+                while !interrupted.load(std::sync::atomic::Ordering::SeqCst)
+                    && Instant::now() < deadline
+                {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                if interrupted.load(std::sync::atomic::Ordering::SeqCst) {
+                    continue;
+                }
+                return Err(e.into());
+            }
+        };
+        match delivery {
             Delivery::Sample(r) => {
                 was_stale = false;
                 let t = Instant::now();
@@ -310,15 +339,22 @@ fn echo(
                     v["gap"] = json!(r.info.gap);
                     v["out_of_order"] = json!(r.info.out_of_order);
                     v["new_publisher"] = json!(r.info.new_publisher);
+                    v["from_future"] = json!(r.info.from_future);
                     println!("{v}");
                 } else {
                     let tip = &r.value;
                     println!(
-                        "#{seq} {src} age {age_us:.1} us gw {gw:?} cath {cath:?}{gap}{ooo}{new}",
+                        "#{seq} {src} age {age_us:.1} us{future} gw {gw:?} cath {cath:?}{gap}{ooo}{new}",
                         seq = tip.sequence,
                         src = tip.source.name(),
                         gw = tip.guidewire.points_mm(),
                         cath = tip.catheter.points_mm(),
+                        // Age 0 alone would read as "fresh"; the producer's clock is ahead.
+                        future = if r.info.from_future {
+                            " (stamped in the future)"
+                        } else {
+                            ""
+                        },
                         gap = if r.info.gap > 0 {
                             format!(" (gap {})", r.info.gap)
                         } else {
@@ -368,12 +404,13 @@ fn echo(
         _ => 0.0,
     };
     eprintln!(
-        "received {} rejected {} missing {} out-of-order {} publishers {} rate {:.1} Hz \
-         age p50 {:.1} us p99 {:.1} us max {:.1} us",
+        "received {} rejected {} missing {} out-of-order {} future-stamped {} publishers {} \
+         rate {:.1} Hz age p50 {:.1} us p99 {:.1} us max {:.1} us",
         stats.received,
         stats.rejected,
         stats.missing,
         stats.out_of_order,
+        stats.from_future,
         stats.publishers_seen,
         rate_hz,
         percentile(&ages_us, 0.5),

@@ -421,7 +421,8 @@ pub struct SampleInfo {
     pub age: Duration,
     /// The producer's time stamp lies in the future by more than 1 ms (clocks disagree).
     pub from_future: bool,
-    /// Sequence numbers skipped since the previous sample of the same publisher.
+    /// Sequence numbers skipped since the previous sample of the same publisher (not counting
+    /// the numbers of samples that arrived in between and were rejected).
     pub gap: u64,
     /// The sequence number is not above the previous one of the same publisher.
     pub out_of_order: bool,
@@ -469,13 +470,21 @@ pub struct SubscriberStats {
     pub received: u64,
     /// Malformed samples rejected.
     pub rejected: u64,
-    /// Sequence numbers skipped, summed.
+    /// Sequence numbers skipped, summed (a rejected sample's number is not missing: it
+    /// arrived, and counts in `rejected`).
     pub missing: u64,
     /// Samples whose sequence was not above the previous one.
     pub out_of_order: u64,
     /// Publishers seen (1 normally; more after restarts).
     pub publishers_seen: u64,
+    /// Valid samples stamped more than 1 ms in the future (their age reads 0: the clocks of
+    /// producer and subscriber disagree).
+    pub from_future: u64,
 }
+
+/// Rejected sequence numbers remembered between two valid samples, so that they are not also
+/// reported as a gap; more rejections than this in a row count as missing too.
+const REJECTED_REMEMBERED: usize = 64;
 
 /// Receives messages of one kind, validates them and tracks freshness.
 pub struct Subscriber<S: IoxService, M: Message> {
@@ -488,6 +497,10 @@ pub struct Subscriber<S: IoxService, M: Message> {
     last_valid: Option<Instant>,
     last_publisher: Option<UniquePublisherId>,
     last_sequence: Option<u64>,
+    /// Sequence numbers of samples rejected since the last valid one of `last_publisher`
+    /// (a fixed array: the receive path does not allocate).
+    rejected_since_valid: [u64; REJECTED_REMEMBERED],
+    rejected_since_valid_len: usize,
     stats: SubscriberStats,
     _message: PhantomData<M>,
 }
@@ -521,6 +534,8 @@ impl<S: IoxService, M: Message> Subscriber<S, M> {
             last_valid: None,
             last_publisher: None,
             last_sequence: None,
+            rejected_since_valid: [0; REJECTED_REMEMBERED],
+            rejected_since_valid_len: 0,
             stats: SubscriberStats::default(),
             _message: PhantomData,
         })
@@ -560,6 +575,14 @@ impl<S: IoxService, M: Message> Subscriber<S, M> {
             Ok(value) => value,
             Err(reason) => {
                 self.stats.rejected += 1;
+                // Remembered only within the current publisher's stream: a new publisher's
+                // first valid sample starts a new stream anyway.
+                if self.last_publisher == Some(publisher)
+                    && self.rejected_since_valid_len < REJECTED_REMEMBERED
+                {
+                    self.rejected_since_valid[self.rejected_since_valid_len] = sequence;
+                    self.rejected_since_valid_len += 1;
+                }
                 return Delivery::Rejected { sequence, reason };
             }
         };
@@ -569,10 +592,18 @@ impl<S: IoxService, M: Message> Subscriber<S, M> {
         let from_future = stamp > now.saturating_add(1_000_000);
         let new_publisher = self.last_publisher != Some(publisher);
         let (gap, out_of_order) = match (new_publisher, self.last_sequence) {
-            (false, Some(last)) if sequence > last => (sequence - last - 1, false),
+            (false, Some(last)) if sequence > last => {
+                // Numbers in between that arrived but were rejected are not missing.
+                let arrived = self.rejected_since_valid[..self.rejected_since_valid_len]
+                    .iter()
+                    .filter(|&&r| r > last && r < sequence)
+                    .count() as u64;
+                ((sequence - last - 1).saturating_sub(arrived), false)
+            }
             (false, Some(_)) => (0, true),
             _ => (0, false),
         };
+        self.rejected_since_valid_len = 0;
         if new_publisher {
             self.stats.publishers_seen += 1;
             self.last_publisher = Some(publisher);
@@ -583,6 +614,7 @@ impl<S: IoxService, M: Message> Subscriber<S, M> {
         self.stats.received += 1;
         self.stats.missing += gap;
         self.stats.out_of_order += u64::from(out_of_order);
+        self.stats.from_future += u64::from(from_future);
         self.last_valid = Some(Instant::now());
         if let Some((notifier, _)) = &self.ack {
             // A failed receipt only makes the sender report "not acknowledged"; the sample

@@ -4,6 +4,8 @@
 //! [`Status`] by value, already validated. [`decode_tip`] and friends are the only way in from the
 //! wire, and every way a message can be malformed is a [`Rejection`] variant naming the field.
 
+use core::mem::offset_of;
+
 use crate::messages::{
     ControllerStatus, DeviceTrack, OperatorCommand, POINTS_PER_DEVICE, TipSample,
 };
@@ -279,8 +281,13 @@ pub enum Field {
     Time,
     /// `source`.
     Source,
-    /// A `reserved` field.
-    Reserved,
+    /// A reserved field, as the README's layout tables name it, with the message's type.
+    Reserved {
+        /// Message type and field path, e.g. `TipSample.catheter.reserved`.
+        name: &'static str,
+        /// Byte offset in the message of the first byte that is not zero.
+        offset: usize,
+    },
     /// `image_width_mm`.
     ImageWidth,
     /// `image_height_mm`.
@@ -317,7 +324,7 @@ impl core::fmt::Display for Field {
         match self {
             Self::Time => f.write_str("time"),
             Self::Source => f.write_str("source"),
-            Self::Reserved => f.write_str("reserved"),
+            Self::Reserved { name, offset } => write!(f, "{name} (offset {offset})"),
             Self::ImageWidth => f.write_str("image_width_mm"),
             Self::ImageHeight => f.write_str("image_height_mm"),
             Self::Point { device, index } => write!(f, "{device}.points_mm[{index}]"),
@@ -450,9 +457,22 @@ fn decode_device(
             });
         }
     };
-    if track.reserved != [0; 3] {
+    if let Some(i) = track.reserved.iter().position(|&b| b != 0) {
+        let (name, at) = match device {
+            Device::Guidewire => (
+                "TipSample.guidewire.reserved",
+                offset_of!(TipSample, guidewire),
+            ),
+            Device::Catheter => (
+                "TipSample.catheter.reserved",
+                offset_of!(TipSample, catheter),
+            ),
+        };
         return Err(Rejection::ReservedNotZero {
-            field: Field::Reserved,
+            field: Field::Reserved {
+                name,
+                offset: at + offset_of!(DeviceTrack, reserved) + i,
+            },
         });
     }
     for (index, point) in track.points_mm[..len].iter().enumerate() {
@@ -506,7 +526,10 @@ pub fn decode_tip(sample: &TipSample) -> Result<TrackedTip, Rejection> {
     })?;
     if sample.reserved != 0 {
         return Err(Rejection::ReservedNotZero {
-            field: Field::Reserved,
+            field: Field::Reserved {
+                name: "TipSample.reserved",
+                offset: offset_of!(TipSample, reserved),
+            },
         });
     }
     let width_mm = image_side(Field::ImageWidth, sample.image_width_mm)?;
@@ -557,7 +580,10 @@ pub fn decode_operator(command: &OperatorCommand) -> Result<Operator, Rejection>
     })?;
     if command.reserved != 0 {
         return Err(Rejection::ReservedNotZero {
-            field: Field::Reserved,
+            field: Field::Reserved {
+                name: "OperatorCommand.reserved",
+                offset: offset_of!(OperatorCommand, reserved),
+            },
         });
     }
     for (i, &value) in command.override_velocity.iter().enumerate() {
@@ -603,9 +629,20 @@ pub fn decode_status(status: &ControllerStatus) -> Result<Status, Rejection> {
         field: Field::Mode,
         value: status.mode,
     })?;
-    if status.reserved != 0 || status.reserved_tail != [0; 7] {
+    if status.reserved != 0 {
         return Err(Rejection::ReservedNotZero {
-            field: Field::Reserved,
+            field: Field::Reserved {
+                name: "ControllerStatus.reserved",
+                offset: offset_of!(ControllerStatus, reserved),
+            },
+        });
+    }
+    if let Some(i) = status.reserved_tail.iter().position(|&b| b != 0) {
+        return Err(Rejection::ReservedNotZero {
+            field: Field::Reserved {
+                name: "ControllerStatus.reserved_tail",
+                offset: offset_of!(ControllerStatus, reserved_tail) + i,
+            },
         });
     }
     for &value in &status.intermediate_target_mm {

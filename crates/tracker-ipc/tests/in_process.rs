@@ -84,6 +84,46 @@ fn gaps_and_out_of_order_samples_are_reported() {
 }
 
 #[test]
+fn rejected_samples_are_not_counted_as_missing_or_as_a_gap() {
+    let world = World::new("rejgap");
+    let s = &world.settings;
+    let mut sub = TipSubscriber::<local::Service>::new(s, &s.tip_service, LONG).unwrap();
+    let publ = TipPublisher::<local::Service>::new(s, &s.tip_service).unwrap();
+    let t0 = now_ns();
+    publ.publish(&tip(0, t0)).unwrap();
+    for seq in [1, 2] {
+        let mut bad = encode_tip(&tip(seq, t0));
+        bad.reserved = 1;
+        publ.publish_wire(bad).unwrap();
+    }
+    // 3 lost, 4 arrives: one missing, not three.
+    publ.publish(&tip(4, t0)).unwrap();
+    assert_eq!(sample(sub.wait(LONG).unwrap()).info.gap, 0);
+    for _ in 0..2 {
+        assert!(matches!(sub.wait(LONG).unwrap(), Delivery::Rejected { .. }));
+    }
+    assert_eq!(sample(sub.wait(LONG).unwrap()).info.gap, 1);
+    let stats = sub.stats();
+    assert_eq!((stats.received, stats.rejected, stats.missing), (2, 2, 1));
+}
+
+#[test]
+fn future_stamped_samples_are_flagged_and_counted() {
+    let world = World::new("future");
+    let s = &world.settings;
+    let mut sub = TipSubscriber::<local::Service>::new(s, &s.tip_service, LONG).unwrap();
+    let publ = TipPublisher::<local::Service>::new(s, &s.tip_service).unwrap();
+    publ.publish(&tip(0, now_ns())).unwrap();
+    publ.publish(&tip(1, now_ns() + 10_000_000_000)).unwrap();
+    let now = sample(sub.wait(LONG).unwrap());
+    let future = sample(sub.wait(LONG).unwrap());
+    assert!(!now.info.from_future);
+    assert!(future.info.from_future);
+    assert_eq!(future.info.age, Duration::ZERO);
+    assert_eq!(sub.stats().from_future, 1);
+}
+
+#[test]
 fn a_new_publisher_restarts_the_sequence() {
     let world = World::new("restart");
     let s = &world.settings;

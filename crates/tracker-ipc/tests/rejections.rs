@@ -181,7 +181,10 @@ fn reserved_bytes_must_be_zero() {
     assert_eq!(
         rejected(s),
         Rejection::ReservedNotZero {
-            field: Field::Reserved
+            field: Field::Reserved {
+                name: "TipSample.reserved",
+                offset: 20
+            }
         }
     );
     let mut s = good();
@@ -189,8 +192,38 @@ fn reserved_bytes_must_be_zero() {
     assert_eq!(
         rejected(s),
         Rejection::ReservedNotZero {
-            field: Field::Reserved
+            field: Field::Reserved {
+                name: "TipSample.catheter.reserved",
+                offset: 64 + 25 + 2
+            }
         }
+    );
+}
+
+#[test]
+fn reserved_rejection_names_the_message_field_and_offset() {
+    let mut s = good();
+    s.reserved = 1;
+    assert_eq!(
+        rejected(s).to_string(),
+        "TipSample.reserved (offset 20) must be zero"
+    );
+    let mut s = good();
+    s.guidewire.reserved[0] = 1;
+    assert_eq!(
+        rejected(s).to_string(),
+        "TipSample.guidewire.reserved (offset 57) must be zero"
+    );
+    let mut c = encode_operator(&Operator {
+        sequence: 3,
+        issue_time_ns: 99,
+        kind: CommandKind::Pause,
+        override_velocity: [0.0; 4],
+    });
+    c.reserved = 7;
+    assert_eq!(
+        decode_operator(&c).unwrap_err().to_string(),
+        "OperatorCommand.reserved (offset 20) must be zero"
     );
 }
 
