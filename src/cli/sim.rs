@@ -101,7 +101,7 @@ fn load_network(path: &Path) -> Result<TubeNetwork> {
 }
 
 /// The one header an action script may start with (the `--actions` help documents it).
-const ACTION_COLUMNS: [&str; 4] = [
+pub const ACTION_COLUMNS: [&str; 4] = [
     "wire_translation_mm_s",
     "wire_rotation_deg_s",
     "catheter_translation_mm_s",
@@ -109,14 +109,18 @@ const ACTION_COLUMNS: [&str; 4] = [
 ];
 
 /// One control step of an action script and the line it came from.
-struct ScriptStep {
-    line: usize,
-    speeds: [f64; 4],
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScriptStep {
+    /// 1-based line of the script.
+    pub line: usize,
+    /// Speeds: wire translation mm/s, wire rotation deg/s, catheter translation mm/s, catheter
+    /// rotation deg/s.
+    pub speeds: [f64; 4],
 }
 
 /// Parses an action script: lines of four finite numbers separated by commas; blank lines and
 /// `#` comments are skipped; the first line may be the header [`ACTION_COLUMNS`], exactly.
-fn parse_actions(text: &str, file: &str) -> Result<Vec<ScriptStep>> {
+pub fn parse_actions(text: &str, file: &str) -> Result<Vec<ScriptStep>> {
     let mut out = Vec::new();
     let mut first = true;
     for (i, raw) in text.lines().enumerate() {

@@ -12,7 +12,7 @@
 //! - tracker-ipc payloads: decode -> encode -> decode gives the same value;
 //! - calibration TOML: write -> parse gives the same matrix (to 1e-12 relative);
 //! - tracker replay CSV: times non-negative and non-decreasing;
-//! - action scripts: every action finite;
+//! - action scripts: at least one step, every speed finite, line numbers within the file;
 //! - MCAP recordings: the replay's reading of each tick's inputs never panics.
 
 use gcode::protocol::{parse_m114, parse_m115, parse_reply};
@@ -176,6 +176,12 @@ pub fn all() -> Vec<Target> {
             seeds: || vec![replay_csv().into_bytes()],
             run: tracker_replay_csv,
             dictionary: &[",", ",,", "\n", "#"],
+        },
+        Target {
+            name: "action_script",
+            seeds: || vec![action_script().into_bytes()],
+            run: action_script_target,
+            dictionary: &[",", "\n", "#", "wire_translation_mm_s", "nan", "1e400"],
         },
         Target {
             name: "mcap_recording",
@@ -586,6 +592,32 @@ fn tracker_replay_csv(data: &[u8]) -> Result<Verdict, String> {
         && rows.iter().all(|r| r.t_s.is_finite() && r.t_s >= 0.0);
     if !ordered {
         return Err("accepted rows whose times are not non-negative and non-decreasing".into());
+    }
+    Ok(Verdict::Accepted)
+}
+
+fn action_script() -> String {
+    format!(
+        "# a script\n{}\n1.5,0,0,10\n\n2.0,-30.5,1.0,0\n-1e-3,0,0,0\n",
+        hmmarl::cli::sim::ACTION_COLUMNS.join(",")
+    )
+}
+
+fn action_script_target(data: &[u8]) -> Result<Verdict, String> {
+    let Some(t) = text(data) else {
+        return Ok(Verdict::Rejected);
+    };
+    let Ok(steps) = hmmarl::cli::sim::parse_actions(t, "fuzz.csv") else {
+        return Ok(Verdict::Rejected);
+    };
+    if steps.is_empty() {
+        return Err("accepted a script without actions".into());
+    }
+    let lines = t.lines().count();
+    for s in &steps {
+        if !s.speeds.iter().all(|v| v.is_finite()) || s.line == 0 || s.line > lines {
+            return Err(format!("accepted step {s:?} of a {lines}-line script"));
+        }
     }
     Ok(Verdict::Accepted)
 }

@@ -579,14 +579,27 @@ impl SimMarlin {
         // Marlin's gcode_line_error discards whatever is waiting in the RX buffer.
         self.rx.clear();
         self.line_buf.clear();
-        self.emit(&format!("Resend: {}", last + 1));
+        // Saturating: an `M110 N<huge>` may have set the last line to the largest number.
+        self.emit(&format!("Resend: {}", last.saturating_add(1)));
         // The ok after Resend is never dropped on purpose: only acknowledgements of accepted
         // lines are, which is what the acceptance tests ask for.
         self.emit("ok");
     }
 
     fn accept_line(&mut self, raw: &[u8]) {
-        let text = String::from_utf8_lossy(raw).to_string();
+        // Hosts send ASCII: a byte with bit 7 set in a numbered line is a corruption that the
+        // XOR checksum over the raw bytes catches (bit 7 of the sum flips).
+        let numbered = raw.iter().find(|b| !b.is_ascii_whitespace()) == Some(&b'N');
+        if numbered && !raw.is_ascii() {
+            self.line_error("checksum mismatch");
+            return;
+        }
+        // One character per byte, as Marlin's parser sees them, so byte offsets are char
+        // boundaries (unnumbered garbage becomes an unknown command).
+        let text: String = raw
+            .iter()
+            .map(|&b| if b.is_ascii() { char::from(b) } else { '?' })
+            .collect();
         // Strip comments.
         let text = match text.find(';') {
             Some(i) => text[..i].to_string(),
@@ -611,7 +624,7 @@ impl SimMarlin {
                 .take_while(|c| c.is_ascii_digit() || *c == '-')
                 .collect();
             let n: i64 = digits.parse().unwrap_or(0);
-            if n != self.last_n + 1 && !is_m110 {
+            if n != self.last_n.saturating_add(1) && !is_m110 {
                 self.line_error("Line Number is not Last Line Number+1");
                 return;
             }
@@ -1045,6 +1058,37 @@ mod tests {
         let bad = frame_numbered(2, "G91").replace("G91", "G90");
         let out = roundtrip(&mut s, &bad);
         assert!(out.starts_with("Error:checksum mismatch"), "{out}");
+    }
+
+    /// Found by the fuzz harness (`firmware_host_lines`): a numbered line with a non-ASCII byte
+    /// panicked on a string slice inside a multi-byte character.
+    #[test]
+    fn non_ascii_bytes_in_host_lines_are_a_checksum_error_not_a_panic() {
+        let mut s = sim();
+        s.receive(b"N1\xbbJgg\x8eg\xe9 M11M110 4+125\n");
+        s.advance(s.now() + 0.001);
+        let out = String::from_utf8(s.take_output()).unwrap();
+        assert!(out.starts_with("Error:checksum mismatch"), "{out}");
+        assert!(out.contains("Resend: 1"), "{out}");
+        // Unnumbered garbage is no command; the board still answers the next good line.
+        s.receive(b"\xff\xfeG9\xe9\n");
+        assert_eq!(
+            roundtrip(&mut s, &frame_numbered(1, "G91")).lines().last(),
+            Some("ok")
+        );
+        assert!(s.log().executed.iter().all(|e| e.text.is_ascii()));
+    }
+
+    /// Found by the fuzz harness: `M110 N1e308` set the last line to i64::MAX, and the next
+    /// line's error overflowed computing the line to resend.
+    #[test]
+    fn m110_with_a_huge_number_does_not_overflow_the_next_resend() {
+        let mut s = sim();
+        assert_eq!(roundtrip(&mut s, &frame_numbered(0, "M110 N1e308")), "ok\n");
+        let out = roundtrip(&mut s, &frame_numbered(5, "G91"));
+        assert!(out.contains(&format!("Resend: {}", i64::MAX)), "{out}");
+        assert_eq!(roundtrip(&mut s, &frame_numbered(0, "M110 N0")), "ok\n");
+        assert_eq!(roundtrip(&mut s, &frame_numbered(1, "G91")), "ok\n");
     }
 
     #[test]
