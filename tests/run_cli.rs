@@ -448,3 +448,50 @@ fn an_infeasible_safety_filter_holds_the_devices_and_says_why() {
         "nothing moves while the filter has no feasible command"
     );
 }
+
+/// The dead-man switch (`--heartbeat-ms 400`): a start without a heartbeat is refused; with
+/// heartbeats the agents drive; when they stop, the run pauses (safe state) within the timeout
+/// and a tick; heartbeats and a resume give autonomy back.
+#[test]
+fn a_released_dead_man_switch_pauses_the_run() {
+    let mut b = bench("deadman", &[], &["--heartbeat-ms", "400"]);
+    b.mode.store(VALID, Ordering::SeqCst);
+    send(&b.operator, 1, CommandKind::Start);
+    // Refused: still armed (idle) a few ticks later.
+    std::thread::sleep(Duration::from_millis(400));
+    let s = await_status(&mut b.statuses, "idle", Duration::from_secs(2), |_| true);
+    assert_eq!(s.mode, ControllerMode::Idle, "{s:?}");
+    send(&b.operator, 2, CommandKind::Heartbeat);
+    send(&b.operator, 3, CommandKind::Start);
+    await_status(&mut b.statuses, "navigating", Duration::from_secs(2), |s| {
+        s.mode == ControllerMode::Navigating && !s.safe_state
+    });
+    let t0 = Instant::now();
+    let s = await_status(
+        &mut b.statuses,
+        "paused (dead man)",
+        Duration::from_secs(3),
+        |s| s.mode == ControllerMode::Paused,
+    );
+    assert!(s.safe_state && s.last_action == [0.0; 4], "{s:?}");
+    let waited = t0.elapsed();
+    assert!(waited < Duration::from_millis(1500), "{waited:?}");
+    send(&b.operator, 4, CommandKind::Heartbeat);
+    send(&b.operator, 5, CommandKind::Resume);
+    await_status(&mut b.statuses, "resumed", Duration::from_secs(2), |s| {
+        s.mode == ControllerMode::Navigating && !s.safe_state
+    });
+    send(&b.operator, 6, CommandKind::Abort);
+    let (ok, text, record, _dir) = b.finish();
+    assert!(ok, "{text}");
+    let out = Command::new(BIN)
+        .arg("replay")
+        .arg(&record)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
