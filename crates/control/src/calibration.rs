@@ -183,7 +183,14 @@ impl Calibration {
             a.row_mut(r + 1)
                 .copy_from_slice(&[0.0, 0.0, 0.0, -u, -v, -1.0, y * u, y * v, y]);
         }
-        let svd = a.svd(false, true);
+        if a.iter().any(|v| !v.is_finite()) {
+            return Err(CalibrationError::Degenerate { ratio: 0.0 });
+        }
+        // Bounded: nalgebra's plain `svd` iterates until convergence, which extreme (but
+        // finite) inputs may never reach.
+        let svd = a
+            .try_svd(false, true, f64::EPSILON, 10_000)
+            .ok_or(CalibrationError::Degenerate { ratio: f64::NAN })?;
         let v_t = svd.v_t.expect("requested V^T");
         let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
         order.sort_by(|&i, &j| svd.singular_values[i].total_cmp(&svd.singular_values[j]));
@@ -376,7 +383,8 @@ fn normaliser(
         .map(|p| ((p[0] - cx).powi(2) + (p[1] - cy).powi(2)).sqrt())
         .sum::<f64>()
         / n;
-    if mean.is_nan() || mean <= 0.0 {
+    // Coordinates near f64::MAX overflow the centroid or the spread: no usable scale.
+    if !(mean.is_finite() && mean > 0.0 && cx.is_finite() && cy.is_finite()) {
         return Err(CalibrationError::Degenerate { ratio: 0.0 });
     }
     let s = std::f64::consts::SQRT_2 / mean;
@@ -396,6 +404,34 @@ fn normaliser(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Found by the fuzz harness (`correspondence_csv`): coordinates near f64::MAX overflowed
+    /// the normalisation into NaN, and the SVD of the NaN matrix never returned (the
+    /// `hmmarl tracker calibrate` of such a CSV hung).
+    #[test]
+    fn coordinates_near_the_largest_float_are_an_error_not_a_hang() {
+        // The fuzzer's input: two x coordinates of -1e308 overflow the centroid to -inf.
+        let csv = "tracker_x,tracker_y,image_x_mm,image_y_mm\n-0,1e-320,-78.0531,39.5470\n\
+                   600,40,60.2541,61.3958\n620,451,55.1,-40.2\n-1e308,460,-80.5,-60.0\n\
+                   620,451,55.1,-40.2\n-1e308,40,0.0,0.0\n";
+        let points = parse_correspondences(csv, "hang.csv").unwrap();
+        assert!(matches!(
+            Calibration::fit(&points),
+            Err(CalibrationError::Degenerate { .. })
+        ));
+        // The same overflow on the image side.
+        let swapped: Vec<Correspondence> = points
+            .iter()
+            .map(|p| Correspondence {
+                tracker: p.image_mm,
+                image_mm: p.tracker,
+            })
+            .collect();
+        assert!(matches!(
+            Calibration::fit(&swapped),
+            Err(CalibrationError::Degenerate { .. })
+        ));
+    }
 
     fn truth() -> Matrix3<f64> {
         // A camera 20 degrees off the phantom's normal: rotation, y flip, offset, perspective.

@@ -16,6 +16,8 @@
 //! to it. Deterministic: same target, seed and count, same inputs.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use rand::{Rng, RngExt, SeedableRng};
@@ -126,8 +128,43 @@ const EXTREMES: [&str; 16] = [
     "\"\"",
 ];
 
-/// Runs `inputs` mutated inputs through `target`; inputs slower than `hang` are findings.
+/// Where a watchdog writes an input that ran past ten times the hang limit before it ends the
+/// process (a hang cannot be interrupted in-process, and a hung fuzz run must not hang CI).
+pub fn hang_file(target: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../target/fuzz-findings")
+        .join(target)
+        .join("hang.bin")
+}
+
+/// Runs `inputs` mutated inputs through `target`; inputs slower than `hang` are findings; an
+/// input still running after ten times `hang` is written to [`hang_file`] and the process exits
+/// with status 3.
 pub fn fuzz(target: &Target, inputs: u64, seed: u64, hang: Duration) -> Report {
+    let current: Arc<Mutex<Option<(Instant, Vec<u8>)>>> = Arc::new(Mutex::new(None));
+    let done = Arc::new(AtomicBool::new(false));
+    let watchdog = {
+        let (current, done, name) = (current.clone(), done.clone(), target.name);
+        std::thread::spawn(move || {
+            while !done.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(100));
+                let guard = current.lock().unwrap_or_else(|e| e.into_inner());
+                if let Some((t0, input)) = guard.as_ref()
+                    && t0.elapsed() > hang * 10
+                {
+                    let path = hang_file(name);
+                    let _ = std::fs::create_dir_all(path.parent().expect("a folder"));
+                    let _ = std::fs::write(&path, input);
+                    eprintln!(
+                        "{name}: an input has run for {:.1} s (a hang); written to {}",
+                        t0.elapsed().as_secs_f64(),
+                        path.display()
+                    );
+                    std::process::exit(3);
+                }
+            }
+        })
+    };
     let seeds = (target.seeds)();
     assert!(!seeds.is_empty(), "{}: no seeds", target.name);
     for s in &seeds {
@@ -156,8 +193,10 @@ pub fn fuzz(target: &Target, inputs: u64, seed: u64, hang: Duration) -> Report {
     for _ in 0..inputs {
         let input = mutate(&mut rng, &corpus, target.dictionary);
         let t0 = Instant::now();
+        *current.lock().unwrap_or_else(|e| e.into_inner()) = Some((t0, input.clone()));
         let result = catch_unwind(AssertUnwindSafe(|| (target.run)(&input)));
         let took = t0.elapsed();
+        *current.lock().unwrap_or_else(|e| e.into_inner()) = None;
         report.inputs += 1;
         report.slowest = report.slowest.max(took);
         if took > hang && report.slow.len() < KEEP {
@@ -195,6 +234,8 @@ pub fn fuzz(target: &Target, inputs: u64, seed: u64, hang: Duration) -> Report {
         }
     }
     std::panic::set_hook(hook);
+    done.store(true, Ordering::Relaxed);
+    let _ = watchdog.join();
     report.wall = start.elapsed();
     report
 }

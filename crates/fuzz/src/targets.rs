@@ -192,6 +192,35 @@ pub fn all() -> Vec<Target> {
     ]
 }
 
+/// Runs the target `name` on `data` and panics on a broken invariant (the libFuzzer entry:
+/// `crates/fuzz/cargo-fuzz`); an unknown name panics too.
+pub fn check(name: &str, data: &[u8]) {
+    thread_local! {
+        static TARGETS: Vec<Target> = all();
+    }
+    TARGETS.with(|targets| {
+        let t = targets
+            .iter()
+            .find(|t| t.name == name)
+            .unwrap_or_else(|| panic!("no fuzz target {name}"));
+        if let Err(broken) = (t.run)(data) {
+            panic!("{name}: invariant broken: {broken}");
+        }
+    });
+}
+
+/// Writes each target's seeds to `dir/<target>/seed-<i>` (libFuzzer's starting corpus).
+pub fn write_seeds(dir: &std::path::Path) -> std::io::Result<()> {
+    for t in all() {
+        let d = dir.join(t.name);
+        std::fs::create_dir_all(&d)?;
+        for (i, s) in (t.seeds)().iter().enumerate() {
+            std::fs::write(d.join(format!("seed-{i}")), s)?;
+        }
+    }
+    Ok(())
+}
+
 fn text(data: &[u8]) -> Option<&str> {
     std::str::from_utf8(data).ok()
 }
