@@ -1,5 +1,6 @@
 //! End-to-end tests of `hmmarl eval`: the expert evaluation's JSON is stable for a fixed seed,
-//! the Markdown table is printed, reports compare with themselves, bad arguments fail clearly.
+//! the Markdown table is printed, two reports with a known difference compare as they should,
+//! bad arguments fail clearly.
 
 use std::process::Command;
 
@@ -90,13 +91,54 @@ fn the_mouth_wide_lumen_search_is_a_recorded_physics_switch() {
     assert_ne!(off["episodes"], on["episodes"]);
 }
 
+/// The cells of a GitHub Markdown pipe table, header first; panics unless it is one (every
+/// line a row of the header's width, the second line the `---` delimiter row).
+fn markdown_cells(table: &str) -> Vec<Vec<String>> {
+    let split = |line: &str| -> Vec<String> {
+        let inner = line
+            .strip_prefix('|')
+            .and_then(|l| l.strip_suffix('|'))
+            .unwrap_or_else(|| panic!("not a table row: {line:?}"));
+        inner.split('|').map(|c| c.trim().to_owned()).collect()
+    };
+    let lines: Vec<&str> = table.lines().collect();
+    let header = split(lines[0]);
+    let delimiter = split(lines[1]);
+    assert_eq!(delimiter.len(), header.len(), "{table}");
+    assert!(
+        delimiter
+            .iter()
+            .all(|c| !c.is_empty() && c.chars().all(|ch| ch == '-' || ch == ':')),
+        "{table}"
+    );
+    let mut rows = vec![header];
+    for line in &lines[2..] {
+        let row = split(line);
+        assert_eq!(row.len(), rows[0].len(), "{table}");
+        rows.push(row);
+    }
+    rows
+}
+
 #[test]
 fn markdown_table_and_compare() {
     let dir = tempfile::tempdir().unwrap();
-    let report = dir.path().join("a.json");
-    let mut args = SHORT[..11].to_vec();
-    let path = report.to_str().unwrap();
-    args.extend(["--task", "A1", "--out", path]);
+    let (a, b) = (dir.path().join("a.json"), dir.path().join("b.json"));
+    let (a, b) = (a.to_str().unwrap(), b.to_str().unwrap());
+    // A: the expert on A1 with the study's step limit reaches the target every time (README:
+    // 100 % on every sub-task); B: the same episodes cut at 20 steps, far too few to get from
+    // the groin to the descending aorta, so they all time out. The same seeds pair them up.
+    let base = [
+        "eval",
+        "--agents",
+        "expert",
+        "--task",
+        "A1",
+        "--episodes",
+        "3",
+    ];
+    let mut args = base.to_vec();
+    args.extend(["--out", a]);
     let out = hmmarl(&args);
     assert!(
         out.status.success(),
@@ -104,29 +146,62 @@ fn markdown_table_and_compare() {
         String::from_utf8_lossy(&out.stderr)
     );
     let table = String::from_utf8(out.stdout).unwrap();
-    assert!(
-        table.starts_with("| Task | Anatomies | Episodes | SR (%)"),
+    let rows = markdown_cells(&table);
+    assert_eq!(
+        rows[0][..4],
+        ["Task", "Anatomies", "Episodes", "SR (%)"],
         "{table}"
     );
-    assert!(table.contains("| A12R | patient-01 | 2 |"), "{table}");
-    assert!(table.contains("| A1 | patient-01 | 2 |"), "{table}");
-    // A report compared with itself: every difference is zero.
-    let cmp = hmmarl(&["eval", "compare", path, path, "--json"]);
+    assert_eq!(
+        rows[1][..4],
+        ["A1", "patient-01", "3", "100 ± 0"],
+        "{table}"
+    );
+    let mut args = base.to_vec();
+    args.extend(["--max-steps", "20", "--json", "--out", b]);
+    let out = hmmarl(&args);
     assert!(
-        cmp.status.success(),
+        out.status.success(),
         "{}",
-        String::from_utf8_lossy(&cmp.stderr)
+        String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&cmp.stdout).unwrap();
-    assert_eq!(v[0]["task"], "A12R");
-    assert_eq!(v[0]["pairs"], 2);
-    assert_eq!(v[0]["success"]["p"], 1.0);
-    let md = hmmarl(&["eval", "compare", path, path]);
-    assert!(
-        String::from_utf8(md.stdout)
-            .unwrap()
-            .starts_with("| Task | Pairs |")
+
+    let compare = |x: &str, y: &str| -> serde_json::Value {
+        let cmp = hmmarl(&["eval", "compare", x, y, "--json"]);
+        assert!(
+            cmp.status.success(),
+            "{}",
+            String::from_utf8_lossy(&cmp.stderr)
+        );
+        serde_json::from_slice(&cmp.stdout).unwrap()
+    };
+    let v = compare(a, b);
+    assert_eq!(v[0]["task"], "A1");
+    assert_eq!(v[0]["pairs"], 3);
+    // Every pair differs by one success: +100 pp for A - B, a difference no sample noise
+    // explains (all three differences equal: p = 0).
+    let sr = &v[0]["success"];
+    assert_eq!(sr["mean_difference"], 100.0, "{v}");
+    assert!(sr["p"].as_f64().unwrap() < 0.05, "{v}");
+    // Procedure time needs pairs successful in both, path ratio pairs failed in both: none.
+    assert!(v[0]["procedure_time"].is_null(), "{v}");
+    assert!(v[0]["path_ratio"].is_null(), "{v}");
+    // The difference has a direction: B - A is -100 pp.
+    assert_eq!(compare(b, a)[0]["success"]["mean_difference"], -100.0);
+    // And no difference where there is none.
+    let same = compare(a, a);
+    assert_eq!(same[0]["success"]["mean_difference"], 0.0);
+    assert_eq!(same[0]["success"]["p"], 1.0);
+
+    let md = hmmarl(&["eval", "compare", a, b]);
+    let md = String::from_utf8(md.stdout).unwrap();
+    let rows = markdown_cells(&md);
+    assert_eq!(
+        rows[0][..4],
+        ["Task", "Pairs", "SR diff (pp)", "p (SR)"],
+        "{md}"
     );
+    assert_eq!(rows[1][..6], ["A1", "3", "+100", "0.000", "-", "-"], "{md}");
 }
 
 #[test]

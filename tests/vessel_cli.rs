@@ -58,6 +58,23 @@ fn stats_of_the_shipped_anatomies_table_and_json() {
         table.contains("11 anatomies; arch types: type_i 9, type_ii 2"),
         "{table}"
     );
+    // The table is Markdown (docs paste it): a header, the `---` row, 11 anatomies, mean, sd,
+    // every row as wide as the header.
+    let rows: Vec<Vec<&str>> = table
+        .lines()
+        .filter(|l| l.starts_with('|'))
+        .map(|l| l.trim_matches('|').split('|').map(str::trim).collect())
+        .collect();
+    assert_eq!(rows.len(), 15, "{table}");
+    assert_eq!(rows[0][..4], ["anatomy", "arch", "bov", "tortR"], "{table}");
+    assert!(
+        rows[1]
+            .iter()
+            .all(|c| !c.is_empty() && c.chars().all(|ch| ch == '-'))
+    );
+    assert!(rows.iter().all(|r| r.len() == rows[0].len()), "{table}");
+    assert_eq!(rows[13][0], "mean");
+    assert_eq!(rows[14][0], "sd");
 
     let patients: Vec<&str> = files
         .iter()

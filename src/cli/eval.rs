@@ -6,6 +6,7 @@
 //! [--episodes N] [--seed S] [--json] [--out FILE]` prints the study's table (Markdown) or, with
 //! `--json`, the full JSON report (summaries and every episode). Episode `i` of every task and
 //! anatomy uses seed `S + i`, so two evaluations with the same seed pair up episode by episode.
+//! At a terminal, evaluation and bench draw a progress bar on stderr (`super::progress`).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -177,9 +178,16 @@ fn evaluate(args: RunArgs) -> anyhow::Result<()> {
         episodes: args.episodes,
         seed: args.seed,
     };
+    let total = evaluation.tasks.len() * evaluation.anatomies.len() * evaluation.episodes as usize;
+    let progress = super::progress::bar(total as u64, "episodes", args.json);
     let report = evaluation.run(|anatomy, record| {
-        tracing::info!(task = record.task.as_str(), anatomy, seed = record.seed, end = ?record.end, steps = record.steps, "episode");
+        // With RUST_LOG=info the log lines go to stderr too: printed above the bar, not through.
+        progress.suspend(|| {
+            tracing::info!(task = record.task.as_str(), anatomy, seed = record.seed, end = ?record.end, steps = record.steps, "episode");
+        });
+        progress.inc(1);
     })?;
+    progress.finish_and_clear();
     let json = serde_json::to_string_pretty(&report)?;
     if let Some(path) = &args.out {
         std::fs::write(path, format!("{json}\n"))
@@ -248,6 +256,8 @@ fn bench(task: &str, anatomy: &str, steps: u32, json: bool) -> anyhow::Result<()
     let mut seed = 0;
     env.reset(task, seed)?;
     let mut segments = vec![Vec::new()];
+    // Ticked outside the timed calls only, so the bar costs the figures nothing.
+    let progress = super::progress::bar(2 * u64::from(steps), "env, then bare simulator", json);
     while actions.len() < steps as usize {
         let a = env.act_expert(&mut expert)?;
         let t0 = Instant::now();
@@ -261,6 +271,7 @@ fn bench(task: &str, anatomy: &str, steps: u32, json: bool) -> anyhow::Result<()
             env.reset(task, seed)?;
             segments.push(Vec::new());
         }
+        progress.inc(1);
     }
     // Bare simulator: same actions, same starts (fresh simulator per episode segment).
     let sim0 = env.simulator().context("no simulator")?;
@@ -274,8 +285,10 @@ fn bench(task: &str, anatomy: &str, steps: u32, json: bool) -> anyhow::Result<()
             let t0 = Instant::now();
             sim.step(&action);
             sim_time += t0.elapsed().as_secs_f64();
+            progress.inc(1);
         }
     }
+    progress.finish_and_clear();
     let report = BenchReport {
         task: task.name().to_owned(),
         anatomy: anatomy.to_owned(),

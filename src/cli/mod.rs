@@ -4,6 +4,7 @@ pub mod assets;
 pub mod control_loop;
 pub mod eval;
 pub mod policy;
+pub mod progress;
 pub mod record;
 pub mod rehearse;
 pub mod robot;

@@ -149,12 +149,16 @@ pub fn run(args: Args) -> Result<()> {
             if let Some(dir) = all_presets {
                 std::fs::create_dir_all(&dir)
                     .with_context(|| format!("{}: cannot create", dir.display()))?;
+                let progress = super::progress::bar(PRESETS.len() as u64, "presets", false);
                 for p in &PRESETS {
+                    progress.set_message(p.name);
                     let tree = generator::generate_preset(p)?;
                     let path = dir.join(format!("{}.json", p.name));
                     tree.save(&path)?;
-                    println!("wrote {}", path.display());
+                    progress.suspend(|| println!("wrote {}", path.display()));
+                    progress.inc(1);
                 }
+                progress.finish_and_clear();
                 return Ok(());
             }
             let Some(output) = output else {
@@ -445,91 +449,80 @@ const TASKS: [&str; 7] = [
     "insertion-lica",
 ];
 
-/// The human-readable table: one row per anatomy, then mean and sd rows.
+/// The human-readable table (Markdown, so that it pastes into the docs): one row per anatomy,
+/// then mean and sd rows, then the arch type counts and the definitions.
 fn stats_table(all: &[TreeStats], summary: &stats::Summary) -> String {
+    use comfy_table::{CellAlignment, Table, presets::ASCII_MARKDOWN};
     use std::fmt::Write as _;
     use vessel_tree::model::names as n;
-    let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "{:<14} {:<9} {:<4} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>8} {:>8}  {:>10} {:>8} {:>8}",
+    let mut table = Table::new();
+    table.load_style(ASCII_MARKDOWN).set_header(vec![
         "anatomy",
         "arch",
         "bov",
         "tortR",
         "tortL",
-        "A1",
-        "A2R",
-        "A2L",
-        "A3R",
-        "A3L",
-        "ins-RICA",
-        "ins-LICA",
-        "aorta r",
-        "CCA r",
-        "ICA r"
-    );
-    let _ = writeln!(
-        out,
-        "{:<14} {:<9} {:<4} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>8} {:>8}  {:>10} {:>8} {:>8}",
-        "", "", "", "", "", "mm", "mm", "mm", "mm", "mm", "mm", "mm", "mm", "mm", "mm"
-    );
+        "A1 (mm)",
+        "A2R (mm)",
+        "A2L (mm)",
+        "A3R (mm)",
+        "A3L (mm)",
+        "ins-RICA (mm)",
+        "ins-LICA (mm)",
+        "aorta r (mm)",
+        "CCA r (mm)",
+        "ICA r (mm)",
+    ]);
     for s in all {
         let arch = stats::arch_type_name(s.arch_type.or(s.arch_type_measured));
-        let _ = write!(
-            out,
-            "{:<14} {:<9} {:<4} {:>6} {:>6}",
-            s.name,
-            arch,
-            if s.bovine { "yes" } else { "no" },
+        let mut row = vec![
+            s.name.clone(),
+            arch.to_owned(),
+            if s.bovine { "yes" } else { "no" }.to_owned(),
             fmt_opt(s.right_tortuosity, 3),
-            fmt_opt(s.left_tortuosity, 3)
-        );
-        for (i, t) in TASKS.iter().enumerate() {
-            let width = if i >= 5 { 8 } else { 6 };
-            let _ = write!(out, " {:>width$}", fmt_opt(s.path_length(t), 0));
-        }
-        let _ = writeln!(
-            out,
-            "  {:>10} {:>8} {:>8}",
+            fmt_opt(s.left_tortuosity, 3),
+        ];
+        row.extend(TASKS.iter().map(|t| fmt_opt(s.path_length(t), 0)));
+        row.extend([
             range_of(
                 s,
                 &[
                     n::ASCENDING_AORTA,
                     n::AORTIC_ARCH,
                     n::DESCENDING_AORTA,
-                    n::ABDOMINAL_AORTA
-                ]
+                    n::ABDOMINAL_AORTA,
+                ],
             ),
             range_of(s, &[n::RCCA, n::LCCA]),
-            range_of(s, &[n::RICA, n::LICA])
-        );
+            range_of(s, &[n::RICA, n::LICA]),
+        ]);
+        table.add_row(row);
     }
     if all.len() > 1 {
         for (label, pick) in [("mean", 0), ("sd", 1)] {
-            let f = |m: &Option<MeanSd>, d: usize| {
-                fmt_opt(m.as_ref().map(|m| if pick == 0 { m.mean } else { m.sd }), d)
+            let f = |m: Option<&MeanSd>, d: usize| {
+                fmt_opt(m.and_then(|m| if pick == 0 { m.mean } else { m.sd }), d)
             };
-            let _ = write!(
-                out,
-                "{:<14} {:<9} {:<4} {:>6} {:>6}",
-                label,
-                "",
-                "",
-                f(&summary.right_tortuosity, 3),
-                f(&summary.left_tortuosity, 3)
-            );
-            for (i, t) in TASKS.iter().enumerate() {
-                let width = if i >= 5 { 8 } else { 6 };
-                let _ = write!(
-                    out,
-                    " {:>width$}",
-                    f(&summary.path_lengths_mm.get(*t).cloned(), 0)
-                );
-            }
-            let _ = writeln!(out);
+            let mut row = vec![
+                label.to_owned(),
+                String::new(),
+                String::new(),
+                f(Some(&summary.right_tortuosity), 3),
+                f(Some(&summary.left_tortuosity), 3),
+            ];
+            row.extend(TASKS.iter().map(|t| f(summary.path_lengths_mm.get(*t), 0)));
+            row.extend([String::new(), String::new(), String::new()]);
+            table.add_row(row);
         }
     }
+    // Figures right-aligned, so that a column of numbers reads in a terminal.
+    for i in 3..15 {
+        if let Some(column) = table.column_mut(i) {
+            column.set_cell_alignment(CellAlignment::Right);
+        }
+    }
+    // A blank line ends the table: GitHub would take the next line of text for another row.
+    let mut out = format!("{table}\n\n");
     let types: Vec<String> = summary
         .arch_types
         .iter()

@@ -1172,11 +1172,11 @@ fn draw(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
     }
 }
 
-/// Standard normal sample (Box-Muller; no distribution crate needed).
+/// Standard normal sample (rand_distr's ziggurat). The tracker draws it only with
+/// `tracking_noise_mm > 0`, which is off by default, in evaluation and in every shipped training
+/// file, so the change from Box-Muller (issue 15) moved no pinned figure.
 fn normal(rng: &mut impl Rng) -> f64 {
-    let u1: f64 = rng.random::<f64>().max(1e-300);
-    let u2: f64 = rng.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng)
 }
 
 fn v3(p: &Point3<f64>) -> V3 {

@@ -135,33 +135,52 @@ pub fn summarise(records: &[EpisodeRecord]) -> Vec<TaskSummary> {
         .collect()
 }
 
+/// A Markdown table (GitHub pipe table, columns padded to line up in a terminal too), ending
+/// in a newline.
+fn markdown(header: &[&str], rows: impl IntoIterator<Item = Vec<String>>) -> String {
+    let mut table = comfy_table::Table::new();
+    table
+        .load_style(comfy_table::presets::ASCII_MARKDOWN)
+        .set_header(header.to_vec());
+    for row in rows {
+        table.add_row(row);
+    }
+    format!("{table}\n")
+}
+
 /// The study's table as Markdown.
 pub fn markdown_table(summaries: &[TaskSummary]) -> String {
-    let mut s = String::from(
-        "| Task | Anatomies | Episodes | SR (%) | SR 95 % CI (%) | PT (s) | PR (%) | Max force (N) | Loc. agreement (%) |\n\
-         |---|---|---|---|---|---|---|---|---|\n",
-    );
-    for t in summaries {
-        let anatomies = if t.anatomies.len() > 3 {
-            format!("{} anatomies", t.anatomies.len())
-        } else {
-            t.anatomies.join(", ")
-        };
-        s.push_str(&format!(
-            "| {} | {} | {} | {} | {:.0}-{:.0} | {} | {} | {} | {:.1} |\n",
-            t.task,
-            anatomies,
-            t.episodes,
-            t.success_pct.display(0, 1.0),
-            100.0 * t.success.low,
-            100.0 * t.success.high,
-            t.procedure_time_s.display(1, 1.0),
-            t.path_ratio_pct.display(0, 1.0),
-            t.max_wall_force_n.display(3, 1.0),
-            100.0 * t.localisation_agreement,
-        ));
-    }
-    s
+    markdown(
+        &[
+            "Task",
+            "Anatomies",
+            "Episodes",
+            "SR (%)",
+            "SR 95 % CI (%)",
+            "PT (s)",
+            "PR (%)",
+            "Max force (N)",
+            "Loc. agreement (%)",
+        ],
+        summaries.iter().map(|t| {
+            let anatomies = if t.anatomies.len() > 3 {
+                format!("{} anatomies", t.anatomies.len())
+            } else {
+                t.anatomies.join(", ")
+            };
+            vec![
+                t.task.clone(),
+                anatomies,
+                t.episodes.to_string(),
+                t.success_pct.display(0, 1.0),
+                format!("{:.0}-{:.0}", 100.0 * t.success.low, 100.0 * t.success.high),
+                t.procedure_time_s.display(1, 1.0),
+                t.path_ratio_pct.display(0, 1.0),
+                t.max_wall_force_n.display(3, 1.0),
+                format!("{:.1}", 100.0 * t.localisation_agreement),
+            ]
+        }),
+    )
 }
 
 /// Paired t-tests of one task between two evaluations (a - b).
@@ -235,22 +254,28 @@ pub fn compare(a: &[EpisodeRecord], b: &[EpisodeRecord]) -> Result<Vec<TaskCompa
 
 /// The comparison as Markdown (p values; `-` where a test does not apply).
 pub fn comparison_table(comparisons: &[TaskComparison]) -> String {
-    let mut s = String::from(
-        "| Task | Pairs | SR diff (pp) | p (SR) | p (PT) | p (PR) | p (force) |\n|---|---|---|---|---|---|---|\n",
-    );
     let p = |t: &Option<TTest>| t.map_or("-".to_owned(), |t| format!("{:.3}", t.p));
-    for c in comparisons {
-        s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} |\n",
-            c.task,
-            c.pairs,
-            c.success
-                .map_or("-".to_owned(), |t| format!("{:+.0}", t.mean_difference)),
-            p(&c.success),
-            p(&c.procedure_time),
-            p(&c.path_ratio),
-            p(&c.max_wall_force),
-        ));
-    }
-    s
+    markdown(
+        &[
+            "Task",
+            "Pairs",
+            "SR diff (pp)",
+            "p (SR)",
+            "p (PT)",
+            "p (PR)",
+            "p (force)",
+        ],
+        comparisons.iter().map(|c| {
+            vec![
+                c.task.clone(),
+                c.pairs.to_string(),
+                c.success
+                    .map_or("-".to_owned(), |t| format!("{:+.0}", t.mean_difference)),
+                p(&c.success),
+                p(&c.procedure_time),
+                p(&c.path_ratio),
+                p(&c.max_wall_force),
+            ]
+        }),
+    )
 }

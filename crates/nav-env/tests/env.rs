@@ -61,8 +61,35 @@ fn observation_reward_and_info_follow_their_definitions() {
     let o = options(1500);
     let mut env = NavEnv::new(patient(), o.clone()).unwrap();
     let mut expert = Expert::new(o.expert);
-    env.reset(Task::A12R, 0).unwrap();
+    let first = env.reset(Task::A12R, 0).unwrap();
     let bounds = env.image_bounds();
+    // The box: the projected centerline's bounding box, widened by 10 % of its extent per side.
+    // The environment projects the centerline resampled at 1 mm, which may cut a corner of a
+    // bend by a fraction of a millimetre; hence the tolerance against the raw points.
+    let (mut low, mut high) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for b in env.tree().branches() {
+        for p in &b.points_mm {
+            let q = o.carm.project(rod_sim::V3::new(p.x, p.y, p.z));
+            for axis in 0..2 {
+                low[axis] = low[axis].min(q[axis]);
+                high[axis] = high[axis].max(q[axis]);
+            }
+        }
+    }
+    for axis in 0..2 {
+        let margin = 0.1 * (high[axis] - low[axis]);
+        assert!(
+            (bounds.low[axis] - (low[axis] - margin)).abs() < 0.5,
+            "{bounds:?}"
+        );
+        assert!(
+            (bounds.high[axis] - (high[axis] + margin)).abs() < 0.5,
+            "{bounds:?}"
+        );
+    }
+    // First step: "previous" points equal the current ones, no previous action.
+    assert_eq!(first[0..6], first[6..12]);
+    assert_eq!(first[14..18], [0.0; 4]);
     let mut steps: Vec<([f32; 4], StepOutput)> = Vec::new();
     for _ in 0..60 {
         let a = env.act_expert(&mut expert).unwrap();
@@ -89,21 +116,31 @@ fn observation_reward_and_info_follow_their_definitions() {
         let p = tip.guidewire.points_mm();
         let tracked = [0, 1, 2].map(|i| [f64::from(p[i][0]), f64::from(p[i][1])]);
         assert_eq!(tracked, out.info.tracked, "the f32 round trip is exact");
+        // The observation from its definition (README, "Observation"), not from the builder:
+        // each image coordinate mapped linearly onto [-1, 1] across the box, clamped; the
+        // points now, the points of the previous step, the target, the previous action.
         let t = out.info.decision.target.point_mm;
         let target = o.carm.project(rod_sim::V3::new(t.x, t.y, t.z));
-        let mut rebuilt = [0.0f32; 18];
-        nav_env::observation::build(
-            &bounds,
-            &tracked,
-            &previous.info.tracked,
-            target,
-            &action.map(|x| x.clamp(-1.0, 1.0)),
-            &mut rebuilt,
-        );
-        assert_eq!(
-            rebuilt, out.observation,
-            "step {k}: the observation is a function of tracked points only"
-        );
+        let norm = |p: [f64; 2], axis: usize| {
+            (2.0 * (p[axis] - bounds.low[axis]) / (bounds.high[axis] - bounds.low[axis]) - 1.0)
+                .clamp(-1.0, 1.0)
+        };
+        let mut expected = Vec::with_capacity(18);
+        for p in tracked
+            .iter()
+            .chain(&previous.info.tracked)
+            .chain([&target])
+        {
+            expected.extend([norm(*p, 0), norm(*p, 1)]);
+        }
+        expected.extend(action.map(|x| f64::from(x.clamp(-1.0, 1.0))));
+        assert_eq!(expected.len(), out.observation.len());
+        for (i, (got, want)) in out.observation.iter().zip(&expected).enumerate() {
+            assert!(
+                (f64::from(*got) - want).abs() < 1e-6,
+                "step {k}, value {i}: {got} but the definition gives {want}"
+            );
+        }
         // Reward by the study's formula from the reported path lengths.
         let expect = -0.00015
             - 0.001 * (out.info.remaining_path_mm - previous.info.remaining_path_mm)

@@ -1,6 +1,6 @@
 //! Statistics against hand-computed and tabulated values.
 
-use nav_env::stats::{MeanSd, ln_gamma, paired_t_test, student_t_two_tailed, wilson};
+use nav_env::stats::{MeanSd, paired_t_test, student_t_two_tailed, wilson};
 use nav_env::{EpisodeEnd, EpisodeRecord, metrics};
 
 #[test]
@@ -9,7 +9,9 @@ fn mean_and_sample_sd() {
     assert_eq!(s.mean, Some(5.0));
     // sum of squares 32, n - 1 = 7
     assert!((s.sd.unwrap() - (32.0f64 / 7.0).sqrt()).abs() < 1e-12);
+    assert_eq!((s.n, s.min, s.max), (8, Some(2.0), Some(9.0)));
     assert_eq!(MeanSd::of(&[3.0]).sd, None);
+    assert_eq!(MeanSd::of(&[]).mean, None);
     assert_eq!(MeanSd::of(&[]).display(1, 1.0), "-");
     // The study's "98 ± 14" for 49/50 successes.
     let mut v = vec![100.0; 49];
@@ -35,6 +37,9 @@ fn student_t_matches_tables() {
     assert!((student_t_two_tailed(2.228_139, 10.0) - 0.05).abs() < 1e-6);
     // t(0.995, 4) = 4.604095 -> 0.01.
     assert!((student_t_two_tailed(4.604_095, 4.0) - 0.01).abs() < 1e-6);
+    // t(0.975, 30) = 2.042272 -> 0.05; t(0.95, 2) = 2.919986 -> 0.10 (NIST/SEMATECH table).
+    assert!((student_t_two_tailed(2.042_272, 30.0) - 0.05).abs() < 1e-6);
+    assert!((student_t_two_tailed(-2.919_986, 2.0) - 0.10).abs() < 1e-6);
     // df = 1 is Cauchy: p = 1 - (2/pi) atan(t).
     for t in [0.3, 1.0, 7.0] {
         let exact = 1.0 - 2.0 / std::f64::consts::PI * f64::atan(t);
@@ -43,8 +48,11 @@ fn student_t_matches_tables() {
     assert_eq!(student_t_two_tailed(0.0, 5.0), 1.0);
     // Large df tends to the normal: 1.959964 -> 0.05.
     assert!((student_t_two_tailed(1.959_964, 1e7) - 0.05).abs() < 1e-5);
-    assert!((ln_gamma(5.0) - 24f64.ln()).abs() < 1e-13);
-    assert!((ln_gamma(0.5) - std::f64::consts::PI.sqrt().ln()).abs() < 1e-13);
+    // Far tails stay resolved instead of cancelling to 0: t = 40, df = 10 is I_x(5, 1/2) at
+    // x = 10/1610, 2.280858e-12 by its power series (x^a / B(a, b) sum (1-b)_n x^n / (n! (a+n))).
+    let far = student_t_two_tailed(40.0, 10.0);
+    assert!((far / 2.280_858e-12 - 1.0).abs() < 1e-5, "{far}");
+    assert_eq!(student_t_two_tailed(f64::INFINITY, 3.0), 0.0);
 }
 
 #[test]
@@ -110,7 +118,49 @@ fn summary_follows_the_study_conventions() {
     assert!((s.path_ratio_pct.mean.unwrap() - 50.0).abs() < 1e-12);
     assert!((s.max_wall_force_n.mean.unwrap() - 0.5).abs() < 1e-12);
     let table = metrics::markdown_table(&metrics::summarise(&rs));
-    assert!(table.contains("| A12R | p1 | 4 | 50 ± 58 |"), "{table}");
+    let rows = markdown_cells(&table);
+    assert_eq!(
+        rows[0][..4],
+        ["Task", "Anatomies", "Episodes", "SR (%)"],
+        "{table}"
+    );
+    assert_eq!(
+        rows[1][..5],
+        ["A12R", "p1", "4", "50 ± 58", "15-85"],
+        "{table}"
+    );
+    assert_eq!(rows.len(), 2, "{table}");
+}
+
+/// The cells of a GitHub Markdown pipe table, header first; panics unless every line is a row
+/// of the header's width and the second line is the `---` delimiter row, which is what a
+/// Markdown renderer needs to see a table.
+fn markdown_cells(table: &str) -> Vec<Vec<String>> {
+    let split = |line: &str| -> Vec<String> {
+        let inner = line
+            .strip_prefix('|')
+            .and_then(|l| l.strip_suffix('|'))
+            .unwrap_or_else(|| panic!("not a table row: {line:?}"));
+        inner.split('|').map(|c| c.trim().to_owned()).collect()
+    };
+    let lines: Vec<&str> = table.lines().collect();
+    assert!(table.ends_with('\n'), "{table:?}");
+    let header = split(lines[0]);
+    let delimiter = split(lines[1]);
+    assert_eq!(delimiter.len(), header.len(), "{table}");
+    assert!(
+        delimiter
+            .iter()
+            .all(|c| !c.is_empty() && c.chars().all(|ch| ch == '-' || ch == ':')),
+        "{table}"
+    );
+    let mut rows = vec![header];
+    for line in &lines[2..] {
+        let row = split(line);
+        assert_eq!(row.len(), rows[0].len(), "{table}");
+        rows.push(row);
+    }
+    rows
 }
 
 #[test]
@@ -130,6 +180,9 @@ fn comparison_pairs_by_seed() {
     assert_eq!(c[0].procedure_time.unwrap().n, 3);
     // No pair failed in both.
     assert!(c[0].path_ratio.is_none());
+    let rows = markdown_cells(&metrics::comparison_table(&c));
+    assert_eq!(rows[0][..3], ["Task", "Pairs", "SR diff (pp)"]);
+    assert_eq!(rows[1][..4], ["A23R", "6", "+50", "0.076"]);
     b.pop();
     assert!(metrics::compare(&a, &b).is_err());
 }

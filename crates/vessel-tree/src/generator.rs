@@ -491,7 +491,13 @@ fn jitter(rng: &mut ChaCha8Rng, mm: f64) -> Vector3<f64> {
     )
 }
 
-/// A standard normal draw (Box-Muller), so no extra distribution crate is needed.
+/// A standard normal draw (Box-Muller, two uniforms per draw).
+///
+/// Kept hand-written on purpose, not `rand_distr::StandardNormal`: the ziggurat consumes a
+/// different number of words from the stream, so every later draw of the generator moves and
+/// every preset changes. Tried (issue 15): `shipped_files_regenerate_byte_for_byte` fails at
+/// patient-01, i.e. all eleven shipped anatomies, and with them every figure and results table
+/// measured on them, would have to be regenerated.
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
     let u2: f64 = rng.random_range(0.0..1.0);

@@ -36,7 +36,7 @@
 use std::collections::BTreeMap;
 
 use nalgebra::Point3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::generator::{cumulative, point_and_tangent};
 use crate::model::{ArchType, Branch, VesselTree, names, regions};
@@ -372,41 +372,68 @@ pub fn tree_stats(tree: &VesselTree) -> TreeStats {
     }
 }
 
-/// Mean, sample standard deviation and range of one figure over several anatomies.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// Mean, sample standard deviation (n - 1) and range of a set of values.
+///
+/// The workspace's one summary of a sample: the anatomy statistics here and the evaluation
+/// tables of `nav-env` (which re-exports it as `nav_env::stats::MeanSd`) both use it, so the
+/// JSON of `hmmarl vessel stats` and of `hmmarl eval` spell a summary the same way. Figures that
+/// a sample cannot give are `None` (`null` in JSON) rather than a made-up 0: no mean without
+/// values, no sd with fewer than two.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MeanSd {
-    /// Number of anatomies that have the figure.
-    pub count: usize,
-    /// Mean.
-    pub mean: f64,
-    /// Sample standard deviation (n - 1 in the denominator; 0 for one value).
-    pub sd: f64,
-    /// Smallest value.
-    pub min: f64,
-    /// Largest value.
-    pub max: f64,
+    /// Number of values.
+    pub n: usize,
+    /// Mean (`None` when there are no values).
+    pub mean: Option<f64>,
+    /// Sample standard deviation (`None` with fewer than two values).
+    pub sd: Option<f64>,
+    /// Smallest value (`None` when there are no values; absent in reports written before it
+    /// was recorded).
+    #[serde(default)]
+    pub min: Option<f64>,
+    /// Largest value (as `min`).
+    #[serde(default)]
+    pub max: Option<f64>,
 }
 
 impl MeanSd {
-    /// Summarises the values; `None` if there are none.
-    pub fn of(values: &[f64]) -> Option<MeanSd> {
-        if values.is_empty() {
-            return None;
+    /// Of `values`.
+    pub fn of(values: &[f64]) -> Self {
+        let n = values.len();
+        if n == 0 {
+            return Self {
+                n,
+                mean: None,
+                sd: None,
+                min: None,
+                max: None,
+            };
         }
-        let n = values.len() as f64;
-        let mean = values.iter().sum::<f64>() / n;
-        let sd = if values.len() > 1 {
-            (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-        } else {
-            0.0
-        };
-        Some(MeanSd {
-            count: values.len(),
-            mean,
+        // Sum / n and the two-pass sum of squares, not a running (Welford) update: the study's
+        // tables and the pinned figures in the docs were computed this way, bit for bit.
+        let mean = values.iter().sum::<f64>() / n as f64;
+        let sd = (n >= 2).then(|| {
+            let ss: f64 = values.iter().map(|v| (v - mean).powi(2)).sum();
+            (ss / (n - 1) as f64).sqrt()
+        });
+        Self {
+            n,
+            mean: Some(mean),
             sd,
-            min: values.iter().copied().fold(f64::INFINITY, f64::min),
-            max: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-        })
+            min: Some(values.iter().copied().fold(f64::INFINITY, f64::min)),
+            max: Some(values.iter().copied().fold(f64::NEG_INFINITY, f64::max)),
+        }
+    }
+
+    /// `"m ± s"` with `decimals` decimals, `"-"` when there is no value (as in the study's tables).
+    pub fn display(&self, decimals: usize, scale: f64) -> String {
+        match (self.mean, self.sd) {
+            (Some(m), Some(s)) => {
+                format!("{:.*} ± {:.*}", decimals, m * scale, decimals, s * scale)
+            }
+            (Some(m), None) => format!("{:.*}", decimals, m * scale),
+            _ => "-".to_owned(),
+        }
     }
 }
 
@@ -419,10 +446,10 @@ pub struct Summary {
     pub arch_types: BTreeMap<String, usize>,
     /// Number of bovine anatomies.
     pub bovine: usize,
-    /// Right tortuosity.
-    pub right_tortuosity: Option<MeanSd>,
-    /// Left tortuosity.
-    pub left_tortuosity: Option<MeanSd>,
+    /// Right tortuosity (`n` = 0 when no anatomy has the route).
+    pub right_tortuosity: MeanSd,
+    /// Left tortuosity (as the right).
+    pub left_tortuosity: MeanSd,
     /// Each sub-task / route path length, by task name.
     pub path_lengths_mm: BTreeMap<String, MeanSd>,
 }
@@ -465,7 +492,7 @@ pub fn summarize(stats: &[TreeStats]) -> Summary {
         left_tortuosity: MeanSd::of(&collect(&|s| s.left_tortuosity)),
         path_lengths_mm: path_lengths_mm
             .into_iter()
-            .filter_map(|(k, v)| MeanSd::of(&v).map(|m| (k, m)))
+            .map(|(k, v)| (k, MeanSd::of(&v)))
             .collect(),
     }
 }

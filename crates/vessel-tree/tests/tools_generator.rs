@@ -238,14 +238,16 @@ fn shipped_patients_match_the_study() {
         left.push(s.left_tortuosity.unwrap());
         types.push(s.arch_type.unwrap());
     }
-    let r = MeanSd::of(&right).unwrap();
-    let l = MeanSd::of(&left).unwrap();
+    let r = MeanSd::of(&right);
+    let l = MeanSd::of(&left);
+    let (r_mean, r_sd) = (r.mean.unwrap(), r.sd.unwrap());
+    let (l_mean, l_sd) = (l.mean.unwrap(), l.sd.unwrap());
     assert!(
-        (r.mean - 1.19).abs() <= 0.02 && (r.sd - 0.07).abs() <= 0.03,
+        (r_mean - 1.19).abs() <= 0.02 && (r_sd - 0.07).abs() <= 0.03,
         "right {r:?}"
     );
     assert!(
-        (l.mean - 1.14).abs() <= 0.02 && (l.sd - 0.05).abs() <= 0.03,
+        (l_mean - 1.14).abs() <= 0.02 && (l_sd - 0.05).abs() <= 0.03,
         "left {l:?}"
     );
     assert_eq!(types.iter().filter(|t| **t == ArchType::TypeI).count(), 8);

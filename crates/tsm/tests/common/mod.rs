@@ -116,7 +116,14 @@ pub fn frontal(p: &Point3<f64>) -> [f64; 2] {
     [p.x, p.z]
 }
 
-/// Box-Muller normal sample (the tests need no distribution crate).
+/// Box-Muller normal sample.
+///
+/// Not `rand_distr::StandardNormal` (issue 15), measured: with the ziggurat's stream seed 11 of
+/// `the_vessel_holding_the_tip_is_kept_both_ways_under_noise` flips to the rcca at step 38
+/// (10 mm in). Over seeds 0-199 that test's arch phase fails on 20 seeds with this sampler and
+/// on 43 with the ziggurat (both samplers check out as N(0, 1) on 2e6 draws), so the test holds
+/// for its seed rather than for 0.5 mm noise in general; changing the sampler would hide that
+/// behind a re-picked seed.
 pub fn normal(rng: &mut impl rand::Rng) -> f64 {
     use rand::RngExt;
     let u1: f64 = rng.random::<f64>().max(1e-300);
