@@ -37,6 +37,11 @@ fn save(report: &Report) {
 
 #[test]
 fn every_target_survives_its_inputs() {
+    // `HMMARL_FUZZ_WRITE_SEEDS=DIR`: write the seed corpora for cargo-fuzz and stop.
+    if let Ok(dir) = std::env::var("HMMARL_FUZZ_WRITE_SEEDS") {
+        targets::write_seeds(std::path::Path::new(&dir)).unwrap();
+        return;
+    }
     let n = inputs();
     let seed = std::env::var("HMMARL_FUZZ_SEED")
         .ok()
