@@ -148,6 +148,9 @@ enum Probe {
     Rotate { to_deg: f64, steps: u32 },
     /// Pushing (or pulling) from `from_wire_mm` of wire insertion.
     Go { from_wire_mm: f64 },
+    /// A pull that caught the mouth of a branch inside an enclosing lumen, pushed on from
+    /// `from_wire_mm` to carry the tip past the enclosing wall.
+    Follow { from_wire_mm: f64 },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -278,7 +281,7 @@ impl Expert {
                 attempt,
                 base_deg,
                 probe,
-            } => self.engage(view, junction, attempt, base_deg, probe),
+            } => self.engage(view, junction, attempt, base_deg, probe, excess),
             Phase::Approach => {
                 let window = c.stuck_steps as usize;
                 let stuck = self.history.len() > window
@@ -287,6 +290,7 @@ impl Expert {
                 let buckling = on_route && excess > c.slack_limit_mm;
                 let engage = if on_route {
                     junction_ahead(g, view.target, view.wire_node, c.engage_zone_mm)
+                        .or_else(|| unentered_junction(g, view.target, view.wire_node))
                 } else {
                     passed_junction(g, view.target, view.wire_node, 2.0 * c.junction_zone_mm)
                 };
@@ -385,6 +389,7 @@ impl Expert {
         attempt: u32,
         base_deg: f64,
         probe: Probe,
+        excess_mm: f64,
     ) -> (f32, f32) {
         let c = self.config;
         let g = view.graph;
@@ -398,6 +403,21 @@ impl Expert {
             self.scan = Some((junction, attempt + 1));
             self.phase = Phase::Secure { junction, steps: 0 };
             return (0.0, 0.0);
+        }
+        if excess_mm > 3.0 * c.slack_limit_mm {
+            // The probes push without looking at the shaft: a tip folded back at the carotid
+            // bifurcation does not move, and sixteen probes fed 900 mm of wire into a loop (a
+            // generated bovine arch, A123L 0 %). Pull the slack out as on the approach; the scan
+            // resumes with the next probe. At the approach's own limit (60 mm) this cut short
+            // probes that were about to succeed at a Type III arch's long trunk (A23R 100 -> 70 %
+            // on one anatomy), hence three times that.
+            self.retracts += 1;
+            self.scan = Some((junction, attempt + 1));
+            self.phase = Phase::Retract {
+                until_wire_mm: (view.wire_inserted_mm - c.retract_mm.max(excess_mm)).max(0.0),
+            };
+            self.history.clear();
+            return (-0.5, 1.0);
         }
         let angles = c.engage_angles.max(1);
         if attempt >= 2 * angles {
@@ -484,16 +504,48 @@ impl Expert {
             }
             Probe::Go { from_wire_mm } => {
                 let travelled = (view.wire_inserted_mm - from_wire_mm).abs();
-                let astray =
-                    !on_route && g.node(view.wire_node).branch != g.node(junction.ostium).branch;
+                let enclosing = enclosing_branch(g, junction.ostium);
+                // In the branch enclosing a bovine LCCA's mouth (the arch), a push goes on past
+                // the trunk's take-off: the LCCA leaves the arch's wall there, 5-10 mm further
+                // along the arch than the trunk's origin, and ending the probe as soon as the
+                // tip was off the route cut every push short of it.
+                let astray = !on_route
+                    && g.node(view.wire_node).branch != g.node(junction.ostium).branch
+                    && !enclosing
+                        .as_ref()
+                        .is_some_and(|range| range.contains(&view.wire_node));
                 let overshot =
                     pushing && progress > ostium + 2.0 * g.node(junction.ostium).radius_mm;
                 let backed_off = !pushing && progress < ostium - 10.0;
+                // A pull that drops the tip into such a mouth leaves it 10-15 mm short of the
+                // entry (the enclosing wall), and pulling on takes it out again: push it in.
+                let caught = !pushing
+                    && enclosing.is_some()
+                    && on_route
+                    && g.node(view.wire_node).branch == g.node(junction.entry).branch;
+                if caught {
+                    set(
+                        &mut self.phase,
+                        Probe::Follow {
+                            from_wire_mm: view.wire_inserted_mm,
+                        },
+                    );
+                    return (c.push_probe_speed, 0.0);
+                }
                 if travelled >= c.probe_travel_mm || astray || overshot || backed_off {
                     next(&mut self.phase);
                     (0.0, 0.0)
                 } else {
                     (if pushing { speed } else { -speed }, 0.0)
+                }
+            }
+            Probe::Follow { from_wire_mm } => {
+                let travelled = view.wire_inserted_mm - from_wire_mm;
+                if travelled >= c.secure_depth_mm || !on_route {
+                    next(&mut self.phase);
+                    (0.0, 0.0)
+                } else {
+                    (c.push_probe_speed, 0.0)
                 }
             }
         }
@@ -526,6 +578,24 @@ fn junction_ahead(
         .filter(|&(p, n)| g.depth_mm(p) <= here + distance_mm && enters_child(g, p, n))
         .last()
         .and_then(|(p, n)| junction(g, target, p, n))
+}
+
+/// The junction whose mouth holds `tip` (a node on the route): past the ostium in the child
+/// branch but short of the entry, where the ostium lies inside an enclosing lumen (a bovine
+/// LCCA's first 10-15 mm inside the arch). [`junction_ahead`] only looks ahead of the tip, so a
+/// tip that the arch wall had carried into those nodes was never scanned for them: it was
+/// pushed on, slid back into the arch and retracted, over and over (A2L 0 % on a generated
+/// Type II bovine arch). Ordinary junctions are left alone: their mouths lie outside every
+/// other lumen, and a tip there has just been engaged or is falling back, which the scan's
+/// own phases handle.
+fn unentered_junction(g: &TreeGraph, target: NodeId, tip: NodeId) -> Option<Junction> {
+    let here = g.depth_mm(tip);
+    let (p, n) = route_steps(g, target).find(|&(p, n)| {
+        enters_child(g, p, n) && g.node(tip).branch == g.node(n).branch && g.depth_mm(p) < here
+    })?;
+    enclosing_branch(g, p)?;
+    let j = junction(g, target, p, n)?;
+    (here < g.depth_mm(j.entry)).then_some(j)
 }
 
 /// The side direction (unit, perpendicular to the route) of the nearest branch off the route
@@ -581,12 +651,61 @@ fn junction(g: &TreeGraph, target: NodeId, ostium: NodeId, first: NodeId) -> Opt
     }
     child.push(first);
     child.reverse();
+    // A bovine LCCA leaves the BCT 8-12 mm from the trunk's origin, inside the arch's lumen, and
+    // its first 10-15 mm run inside it too: a tip riding the arch wall there is "in" the LCCA
+    // by its centerline while the wire points down the arch. The entry must then also be
+    // outside the arch. Counting it from the BCT's lumen alone, such tips counted as engaged,
+    // the scan stopped, and the wire was pushed on down the arch: A2L 0 % on a generated
+    // Type II bovine arch, 100 % but three times slower on a Type I one.
+    let enclosing = enclosing_branch(g, ostium);
     let entry = child
         .iter()
         .copied()
-        .find(|&k| (g.node(k).point_mm - o.point_mm).norm() > o.radius_mm)
+        .find(|&k| {
+            let p = g.node(k).point_mm;
+            (p - o.point_mm).norm() > o.radius_mm
+                && enclosing
+                    .as_ref()
+                    .is_none_or(|range| !inside_nodes(g, range.clone(), &p))
+        })
         .unwrap_or(*child.last()?);
     Some(Junction { ostium, entry })
+}
+
+/// The nodes (an index range) of the branch that the route came from before `ostium`'s branch,
+/// if `ostium` lies inside that branch's lumen: the parent's own parent, when the parent is a
+/// short stem such as the BCT below a bovine LCCA. `None` for the usual junction, whose ostium
+/// is well clear of every lumen but its own branch's.
+fn enclosing_branch(g: &TreeGraph, ostium: NodeId) -> Option<std::ops::Range<NodeId>> {
+    let branch = g.node(ostium).branch;
+    let mut start = ostium;
+    while start > 0 && g.node(start - 1).branch == branch {
+        start -= 1;
+    }
+    // The route enters the ostium's branch at its origin from the grandparent (not, like the
+    // arch seen from the descending aorta, from its far end).
+    let p0 = g.proximal(start)?;
+    let grand = g.node(p0).branch;
+    if grand == branch {
+        return None;
+    }
+    let (mut lo, mut hi) = (p0, p0 + 1);
+    while lo > 0 && g.node(lo - 1).branch == grand {
+        lo -= 1;
+    }
+    while hi < g.len() && g.node(hi).branch == grand {
+        hi += 1;
+    }
+    let range = lo..hi;
+    inside_nodes(g, range.clone(), &g.node(ostium).point_mm).then_some(range)
+}
+
+/// Whether `p` lies in the lumen around any of the nodes `range` (spheres of their radii; at
+/// 1 mm node spacing, the tube).
+fn inside_nodes(g: &TreeGraph, range: std::ops::Range<NodeId>, p: &Point3<f64>) -> bool {
+    range
+        .into_iter()
+        .any(|n| (g.node(n).point_mm - p).norm() <= g.node(n).radius_mm)
 }
 
 /// The direction (unit, perpendicular to the route) in which a side branch leaves the route at
@@ -611,4 +730,57 @@ fn side_branch(g: &TreeGraph, p: NodeId, next: NodeId) -> Option<Vector3<f64>> {
         }
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vessel_tree::ArchType;
+    use vessel_tree::generator::{GeneratorParams, PRESETS, generate, generate_preset};
+
+    /// The junctions on the route to the middle of the ICA of one side, with whether each has
+    /// an enclosing lumen.
+    fn junctions(tree: &vessel_tree::VesselTree, ica: &str) -> Vec<(String, bool)> {
+        let g = TreeGraph::new(tree, 1.0).unwrap();
+        let target = g.node_at(ica, 30.0).unwrap();
+        route_steps(&g, target)
+            .filter(|&(p, n)| enters_child(&g, p, n))
+            .map(|(p, n)| {
+                (
+                    g.branch_name(g.node(n).branch).to_owned(),
+                    enclosing_branch(&g, p).is_some(),
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn only_a_bovine_lcca_has_an_enclosing_lumen() {
+        // The rules for an ostium inside another vessel's lumen change nothing on an anatomy
+        // without one: none of the eleven shipped anatomies (and no non-bovine arch) has one.
+        for preset in &PRESETS {
+            let tree = generate_preset(preset).unwrap();
+            for ica in ["rica", "lica"] {
+                let js = junctions(&tree, ica);
+                assert!(js.len() >= 2, "{} {ica}: {js:?}", preset.name);
+                assert!(js.iter().all(|(_, e)| !e), "{} {ica}: {js:?}", preset.name);
+            }
+        }
+        for arch_type in [ArchType::TypeI, ArchType::TypeII, ArchType::TypeIII] {
+            let mut p = GeneratorParams::new("bovine", 1003);
+            p.arch_type = arch_type;
+            p.bovine = true;
+            let tree = generate(&p).unwrap();
+            let left = junctions(&tree, "lica");
+            // Target-first: LICA off the LCCA, LCCA off the BCT (inside the arch), BCT.
+            let names: Vec<&str> = left.iter().map(|(b, _)| b.as_str()).collect();
+            assert_eq!(names[..3], ["lica", "lcca", "bct"], "{arch_type:?}");
+            assert_eq!(
+                left.iter().map(|(_, e)| *e).collect::<Vec<_>>()[..3],
+                [false, true, false],
+                "{arch_type:?}"
+            );
+            assert!(junctions(&tree, "rica").iter().all(|(_, e)| !e));
+        }
+    }
 }
