@@ -230,7 +230,7 @@ impl WallModel {
         .any(WallParams::is_compliant)
     }
 
-    fn validate(&self) -> Result<(), (String, String)> {
+    fn validate(&self) -> Result<(), InvalidValue> {
         for (name, w) in [
             ("aorta", self.aorta),
             ("iliac", self.iliac),
@@ -239,24 +239,24 @@ impl WallModel {
             ("other", self.other),
         ] {
             if !(w.stiffness_n_per_mm2.is_finite() && w.stiffness_n_per_mm2 >= 0.0) {
-                return Err((
-                    name.to_owned(),
-                    format!(
+                return Err(InvalidValue {
+                    key: name,
+                    message: format!(
                         "`{name}.stiffness_n_per_mm2` must be finite and >= 0, got {}",
                         w.stiffness_n_per_mm2
                     ),
-                ));
+                });
             }
             if !(w.max_displacement_fraction.is_finite()
                 && (0.0..=1.0).contains(&w.max_displacement_fraction))
             {
-                return Err((
-                    name.to_owned(),
-                    format!(
+                return Err(InvalidValue {
+                    key: name,
+                    message: format!(
                         "`{name}.max_displacement_fraction` must be in [0, 1], got {}",
                         w.max_displacement_fraction
                     ),
-                ));
+                });
             }
         }
         Ok(())
@@ -292,6 +292,16 @@ pub struct DeviceFileError {
     pub line: usize,
     /// What is wrong.
     pub message: String,
+}
+
+/// A value that `validate` rejected. It is found before line numbers are known: the key
+/// locates the line in the file's text afterwards ([`DeviceSet::from_toml_str`]).
+#[derive(Debug, Clone, PartialEq)]
+struct InvalidValue {
+    /// The TOML key at fault (within the device's or wall's table).
+    key: &'static str,
+    /// What is wrong, naming the key.
+    message: String,
 }
 
 const PRESET_REALISTIC: &str = include_str!("../../../assets/devices/realistic.toml");
@@ -348,35 +358,38 @@ impl DeviceParams {
         }
     }
 
-    fn validate(&self) -> Result<(), (String, String)> {
-        let pos = |name: &str, v: f64| -> Result<(), (String, String)> {
+    fn validate(&self) -> Result<(), InvalidValue> {
+        let pos = |name: &'static str, v: f64| -> Result<(), InvalidValue> {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err((
-                    name.to_string(),
-                    format!("`{name}` must be a positive number, got {v}"),
-                ))
+                Err(InvalidValue {
+                    key: name,
+                    message: format!("`{name}` must be a positive number, got {v}"),
+                })
             }
         };
-        let nonneg = |name: &str, v: f64| -> Result<(), (String, String)> {
+        let nonneg = |name: &'static str, v: f64| -> Result<(), InvalidValue> {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err((name.to_string(), format!("`{name}` must be >= 0, got {v}")))
+                Err(InvalidValue {
+                    key: name,
+                    message: format!("`{name}` must be >= 0, got {v}"),
+                })
             }
         };
         pos("length_mm", self.length_mm)?;
         pos("outer_diameter_mm", self.outer_diameter_mm)?;
         nonneg("inner_diameter_mm", self.inner_diameter_mm)?;
         if self.inner_diameter_mm >= self.outer_diameter_mm {
-            return Err((
-                "inner_diameter_mm".into(),
-                format!(
+            return Err(InvalidValue {
+                key: "inner_diameter_mm",
+                message: format!(
                     "`inner_diameter_mm` ({}) must be smaller than `outer_diameter_mm` ({})",
                     self.inner_diameter_mm, self.outer_diameter_mm
                 ),
-            ));
+            });
         }
         let st = &self.stiffness;
         pos(
@@ -391,62 +404,61 @@ impl DeviceParams {
         nonneg("transition_length_mm", st.transition_length_mm)?;
         let ts = &self.tip_shape;
         if !(ts.bend_angle_deg.is_finite() && ts.bend_angle_deg.abs() <= 270.0) {
-            return Err((
-                "bend_angle_deg".into(),
-                format!(
+            return Err(InvalidValue {
+                key: "bend_angle_deg",
+                message: format!(
                     "`bend_angle_deg` must be within [-270, 270], got {}",
                     ts.bend_angle_deg
                 ),
-            ));
+            });
         }
         nonneg("bend_length_mm", ts.bend_length_mm)?;
         nonneg("distal_straight_mm", ts.distal_straight_mm)?;
         let d = &self.discretisation;
         pos("tip_spacing_mm", d.tip_spacing_mm)?;
         if d.tip_spacing_mm > 2.0 {
-            return Err((
-                "tip_spacing_mm".into(),
-                format!(
+            return Err(InvalidValue {
+                key: "tip_spacing_mm",
+                message: format!(
                     "`tip_spacing_mm` must be <= 2 mm (the bent tip must be resolved finely), got {}",
                     d.tip_spacing_mm
                 ),
-            ));
+            });
         }
         if d.tip_spacing_mm < 0.2 {
-            return Err((
-                "tip_spacing_mm".into(),
-                format!(
+            return Err(InvalidValue {
+                key: "tip_spacing_mm",
+                message: format!(
                     "`tip_spacing_mm` must be >= 0.2 mm, got {}",
                     d.tip_spacing_mm
                 ),
-            ));
+            });
         }
         pos("refined_length_mm", d.refined_length_mm)?;
         if d.refined_length_mm < ts.distal_straight_mm + ts.bend_length_mm {
-            return Err((
-                "refined_length_mm".into(),
-                format!(
+            return Err(InvalidValue {
+                key: "refined_length_mm",
+                message: format!(
                     "`refined_length_mm` ({}) must cover the bent tip (distal_straight_mm + bend_length_mm = {})",
                     d.refined_length_mm,
                     ts.distal_straight_mm + ts.bend_length_mm
                 ),
-            ));
+            });
         }
         pos("shaft_spacing_mm", d.shaft_spacing_mm)?;
         if d.shaft_spacing_mm < d.tip_spacing_mm {
-            return Err((
-                "shaft_spacing_mm".into(),
-                format!(
+            return Err(InvalidValue {
+                key: "shaft_spacing_mm",
+                message: format!(
                     "`shaft_spacing_mm` ({}) must be >= `tip_spacing_mm` ({})",
                     d.shaft_spacing_mm, d.tip_spacing_mm
                 ),
-            ));
+            });
         }
         Ok(())
     }
 }
 
-/// 1-based line of byte offset `pos` in `text`.
 /// Rewrites serde's expectations, which name the loader's Rust types (`expected struct
 /// Stiffness`, `expected f64`), in the terms of the TOML file being edited.
 fn in_file_terms(message: &str) -> String {
@@ -488,6 +500,7 @@ fn in_file_terms(message: &str) -> String {
     out.join(" ")
 }
 
+/// 1-based line of byte offset `pos` in `text`.
 fn line_of_offset(text: &str, pos: usize) -> usize {
     1 + text.as_bytes()[..pos.min(text.len())]
         .iter()
@@ -529,18 +542,18 @@ impl DeviceSet {
             message: in_file_terms(e.message()),
         })?;
         for (table, dev) in [("guidewire", &set.guidewire), ("catheter", &set.catheter)] {
-            if let Err((key, message)) = dev.validate() {
+            if let Err(InvalidValue { key, message }) = dev.validate() {
                 return Err(DeviceFileError {
                     file: file.to_string(),
-                    line: line_of_key(text, table, &key),
+                    line: line_of_key(text, table, key),
                     message: format!("{table}: {message}"),
                 });
             }
         }
-        if let Err((key, message)) = set.wall.validate() {
+        if let Err(InvalidValue { key, message }) = set.wall.validate() {
             return Err(DeviceFileError {
                 file: file.to_string(),
-                line: line_of_key(text, "wall", &key),
+                line: line_of_key(text, "wall", key),
                 message: format!("wall: {message}"),
             });
         }

@@ -29,7 +29,9 @@ pub use device::{
     DeviceFileError, DeviceId, DeviceParams, DeviceSet, WallClass, WallModel, WallParams,
 };
 pub use fluoro::CArm;
-pub use lumen::{CurvedTube, Entry, FreeSpace, Lumen, LumenHint, LumenHit, TubeNetwork};
+pub use lumen::{
+    BranchSpec, CurvedTube, Entry, FreeSpace, Lumen, LumenHint, LumenHit, TubeNetwork,
+};
 pub use rod::{RodProblem, RodSolver, SolveInfo, SolveStatus, SolverParams};
 pub use sim::{
     Action, DeviceAction, RestoreError, STUDY_ROBOT_GRIP_N, SimParams, SimState, Simulator,

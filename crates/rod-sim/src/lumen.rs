@@ -231,9 +231,31 @@ impl Lumen for CurvedTube {
     }
 }
 
-/// A branch as given to [`TubeNetwork::new`]: name, parent name, centerline points (mm) and
-/// radii (mm).
-pub type BranchSpec = (String, Option<String>, Vec<V3>, Vec<f64>);
+/// A branch as given to [`TubeNetwork::new`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct BranchSpec {
+    /// Name (parents are referred to by it).
+    pub name: String,
+    /// Name of the parent branch, which must come earlier; `None` for the root.
+    pub parent: Option<String>,
+    /// Centerline points, proximal to distal, mm.
+    pub points: Vec<V3>,
+    /// Lumen radius at each point, mm.
+    pub radii: Vec<f64>,
+}
+
+/// The tuple form `(name, parent, points, radii)` that [`TubeNetwork::new`] took before
+/// [`BranchSpec`] was a struct; kept so that callers building tuples still compile.
+impl From<(String, Option<String>, Vec<V3>, Vec<f64>)> for BranchSpec {
+    fn from((name, parent, points, radii): (String, Option<String>, Vec<V3>, Vec<f64>)) -> Self {
+        BranchSpec {
+            name,
+            parent,
+            points,
+            radii,
+        }
+    }
+}
 
 /// One branch of a [`TubeNetwork`].
 #[derive(Debug, Clone, PartialEq)]
@@ -291,10 +313,23 @@ struct Segment {
     reach: f64,
 }
 
+/// The point of a segment's centerline closest to a query point ([`Segment::closest`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SegmentPoint {
+    /// Unclamped segment parameter of the projection: below 0 or above 1 when the query lies
+    /// beyond an end (a closed end then has no tangent).
+    raw_t: f64,
+    /// The closest centerline point (parameter clamped to [0, 1]), mm.
+    center: V3,
+    /// Lumen radius there, mm.
+    radius: f64,
+    /// `radius - distance` from the query to `center`: > 0 inside this segment's tube.
+    clearance: f64,
+}
+
 impl Segment {
-    /// Clamped and raw parameters of the closest point, the closest point and the clearance.
     #[inline]
-    fn closest(&self, p: V3) -> (f64, f64, V3, f64, f64) {
+    fn closest(&self, p: V3) -> SegmentPoint {
         let raw = if self.len2 > 0.0 {
             (p - self.a).dot(self.e) / self.len2
         } else {
@@ -303,7 +338,12 @@ impl Segment {
         let t = raw.clamp(0.0, 1.0);
         let c = self.a + self.e * t;
         let r = self.r0 + (self.r1 - self.r0) * t;
-        (raw, t, c, r, r - (p - c).norm())
+        SegmentPoint {
+            raw_t: raw,
+            center: c,
+            radius: r,
+            clearance: r - (p - c).norm(),
+        }
     }
 }
 
@@ -339,11 +379,12 @@ pub enum NetworkError {
 }
 
 impl TubeNetwork {
-    /// Builds a network from branches given as (name, parent name, points, radii), parents
-    /// first, and the entry point and direction. The take-off segment of each child is the
-    /// parent segment nearest to the child's first point.
-    pub fn new(
-        branches: Vec<BranchSpec>,
+    /// Builds a network from branches, parents first, and the entry point and direction. The
+    /// take-off segment of each child is the parent segment nearest to the child's first point.
+    /// Takes anything convertible into a [`BranchSpec`], so the older tuple form
+    /// `(name, parent, points, radii)` is accepted too.
+    pub fn new<B: Into<BranchSpec>>(
+        branches: Vec<B>,
         entry_point: V3,
         entry_direction: V3,
     ) -> Result<TubeNetwork, NetworkError> {
@@ -351,7 +392,13 @@ impl TubeNetwork {
             return Err(NetworkError::Empty);
         }
         let mut out: Vec<TubeBranch> = Vec::with_capacity(branches.len());
-        for (name, parent, points, radii) in branches {
+        for spec in branches {
+            let BranchSpec {
+                name,
+                parent,
+                points,
+                radii,
+            } = spec.into();
             if points.len() < 2 || points.len() != radii.len() {
                 return Err(NetworkError::BadBranch {
                     name,
@@ -458,9 +505,14 @@ impl TubeNetwork {
             .iter()
             .map(|b| {
                 let pts = b.points_mm.iter().map(|p| V3::new(p.x, p.y, p.z)).collect();
-                (b.name.clone(), b.parent.clone(), pts, b.radii_mm.clone())
+                BranchSpec {
+                    name: b.name.clone(),
+                    parent: b.parent.clone(),
+                    points: pts,
+                    radii: b.radii_mm.clone(),
+                }
             })
-            .collect();
+            .collect::<Vec<_>>();
         let ins = tree.insertion();
         let p = &ins.point_mm;
         let d = &ins.direction;
@@ -486,8 +538,8 @@ impl TubeNetwork {
                 1.0
             };
             for seg in &self.segments[b] {
-                let (_, _, c, r, _) = seg.closest(p);
-                best = best.max(widen * r - (p - c).norm());
+                let cp = seg.closest(p);
+                best = best.max(widen * cp.radius - (p - cp.center).norm());
             }
         }
         best
@@ -571,18 +623,18 @@ impl TubeNetwork {
 
     fn segment_hit(&self, b: usize, s: usize, p: V3) -> (LumenHit, f64) {
         let seg = &self.segments[b][s];
-        let (raw, _, c, r, clearance) = seg.closest(p);
-        let closed = (raw < 0.0 && seg.closed_start) || (raw > 1.0 && seg.closed_end);
+        let cp = seg.closest(p);
+        let closed = (cp.raw_t < 0.0 && seg.closed_start) || (cp.raw_t > 1.0 && seg.closed_end);
         let hit = LumenHit {
-            center: c,
+            center: cp.center,
             tangent: if closed { V3::ZERO } else { seg.tangent },
-            radius_mm: r,
+            radius_mm: cp.radius,
             hint: LumenHint {
                 branch: b as u32,
                 segment: s as u32,
             },
         };
-        (hit, clearance)
+        (hit, cp.clearance)
     }
 
     /// Best (largest clearance, first on ties) segment of the window around `center` of branch
@@ -631,7 +683,7 @@ impl TubeNetwork {
                 {
                     continue;
                 }
-                seg.closest(p).4
+                seg.closest(p).clearance
             };
             if c > best.2 {
                 *best = (b, s as usize, c);
@@ -688,7 +740,7 @@ impl TubeNetwork {
         let mut found = false;
         for b in 0..self.segments.len() {
             for (s, seg) in self.segments[b].iter().enumerate() {
-                let c = seg.closest(p).4;
+                let c = seg.closest(p).clearance;
                 if !found || c > best.2 {
                     best = (b, s, c);
                     found = true;
@@ -751,5 +803,71 @@ impl Lumen for TubeNetwork {
             .get(hint.branch as usize)
             .copied()
             .unwrap_or(WallClass::Other)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(name: &str, parent: Option<&str>, points: Vec<V3>) -> BranchSpec {
+        let radii = vec![2.0; points.len()];
+        BranchSpec {
+            name: name.into(),
+            parent: parent.map(Into::into),
+            points,
+            radii,
+        }
+    }
+
+    fn y() -> Vec<BranchSpec> {
+        let z = |k: f64| V3::new(0.0, 0.0, k);
+        vec![
+            spec("trunk", None, vec![z(0.0), z(10.0), z(20.0)]),
+            spec(
+                "side",
+                Some("trunk"),
+                vec![z(20.0), V3::new(5.0, 0.0, 25.0), V3::new(10.0, 0.0, 30.0)],
+            ),
+        ]
+    }
+
+    #[test]
+    fn the_tuple_form_builds_the_same_network() {
+        let entry = (V3::ZERO, V3::new(0.0, 0.0, 1.0));
+        let from_specs = TubeNetwork::new(y(), entry.0, entry.1).unwrap();
+        let tuples: Vec<_> = y()
+            .into_iter()
+            .map(|b| (b.name, b.parent, b.points, b.radii))
+            .collect();
+        let from_tuples = TubeNetwork::new(tuples, entry.0, entry.1).unwrap();
+        assert_eq!(from_specs, from_tuples);
+        assert_eq!(from_specs.branch_index("side"), Some(1));
+    }
+
+    #[test]
+    fn a_branch_naming_a_later_parent_is_refused() {
+        let mut branches = y();
+        branches.swap(0, 1);
+        assert_eq!(
+            TubeNetwork::new(branches, V3::ZERO, V3::new(0.0, 0.0, 1.0)),
+            Err(NetworkError::UnknownParent {
+                name: "side".into(),
+                parent: "trunk".into()
+            })
+        );
+    }
+
+    #[test]
+    fn closest_reports_the_raw_parameter_beyond_the_ends() {
+        let net = TubeNetwork::new(y(), V3::ZERO, V3::new(0.0, 0.0, 1.0)).unwrap();
+        let seg = &net.segments[0][0];
+        // 5 mm below the trunk's start, 1 mm off its axis: clamped to the start point, whose
+        // radius is 2 mm, at a distance of sqrt(26) mm.
+        let cp = seg.closest(V3::new(1.0, 0.0, -5.0));
+        assert_eq!(cp.raw_t, -0.5);
+        assert_eq!(cp.center, V3::ZERO);
+        assert_eq!(cp.radius, 2.0);
+        assert!((cp.clearance - (2.0 - 26f64.sqrt())).abs() < 1e-12);
     }
 }

@@ -801,11 +801,10 @@ impl<L: Lumen> Simulator<L> {
         // What each drive pushes with, at equilibrium: the wire's is the compression of its first
         // edge beyond the catheter tip (the grid has an exact node there) when it leads, else 0
         // (inside the catheter it slides freely; wire-catheter friction is not modelled); the
-        // catheter's is the rest of the compression at the entry. Two wider measures were tried
-        // and dropped: the largest compression of any edge (a strain of 0.1 % in one stiff edge
-        // is 2 N: the expert, whose solves in tortuous carotids often stop early, slipped all the
-        // time, A3L 0 %) and the compliance-weighted mean over the device's edges (A3L 0 % too:
-        // a probing wire tip against a wall read more than the grip in converged solves).
+        // catheter's is the rest of the compression at the entry. Not a wider measure over the
+        // device's edges: a strain of 0.1 % in one stiff edge is already 2 N, so solves that stop
+        // early, or a probing tip against a wall, would read more than the grip and slip the
+        // drive in normal navigation (the measures tried: README, "Drive slip").
         let wire = if ins[0] > ins[1] + 1e-9 && ins[1] > 0.0 {
             let k = w.grid.partition_point(|&s| s < ins[1] - 1e-9);
             // Grid node k is w.x[k + 1] (ghost first); its distal edge is edge k + 1.

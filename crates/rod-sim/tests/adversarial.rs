@@ -5,9 +5,8 @@
 //!
 //! The bound: a node's wall force is at most the rod's normal force on it, made of the axial
 //! forces of its two edges (each capped at `SolverParams::axial_force_cap_n` = 20 N) and its
-//! bending terms; 100 N is twice the cap plus a margin for bending. The sequences here reach
-//! 6-50 N (before the cap and the drive slip the same kind of sequence reached 1,500 N, and an
-//! imitation policy 22,446 N: rod-sim README, "Drive slip").
+//! bending terms; 100 N is twice the cap plus a margin for bending (the forces these sequences
+//! reach, and reached before the cap: rod-sim README, "Drive slip").
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

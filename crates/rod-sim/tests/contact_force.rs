@@ -3,15 +3,12 @@
 use rod_sim::scenarios::{bench_action, two_devices_to_carotid};
 use rod_sim::{DeviceSet, TubeNetwork};
 
-/// Both devices along the femoral-to-RICA route of patient-01 (the benchmark scenario that
-/// reported 2e7 N when the force was evaluated on a fresh lumen query with the gap clamped to
-/// 1e-9 mm): every step's maximum wall force and every per-node force stays finite,
-/// non-negative and of the order the statics allow, while the devices do press on the wall.
+/// Both devices along the femoral-to-RICA route of patient-01 (the benchmark scenario, where a
+/// force evaluated at a vanishing gap is not physical: README, Formulation, known limits (iii)): every step's
+/// maximum wall force and every per-node force stays finite, non-negative and of the order the
+/// statics allow, while the devices do press on the wall.
 /// Bound: both shafts together (EI about 370 N mm^2) bent to the arch's ~30 mm radius carry a
-/// moment EI/R of about 12 N mm; over node spacings of 8-16 mm the wall reactions are 0.75-1.5 N
-/// (measured: worst 1.18 N over these 60 steps with the reported force the smaller of the rod's
-/// normal force and the barrier's pull; 1.31 N with the barrier's pull alone, before the
-/// mouth-wide lumen search became the default).
+/// moment EI/R of about 12 N mm; over node spacings of 8-16 mm the wall reactions are 0.75-1.5 N.
 #[test]
 fn wall_force_in_the_arch_stays_physical() {
     let tree = vessel_tree::VesselTree::load(concat!(

@@ -1,7 +1,16 @@
 //! Shared test anatomies (analytic tube networks).
 #![allow(dead_code)]
 
-use rod_sim::{TubeNetwork, V3};
+use rod_sim::{BranchSpec, TubeNetwork, V3};
+
+fn branch(name: &str, parent: Option<&str>, points: Vec<V3>, radii: Vec<f64>) -> BranchSpec {
+    BranchSpec {
+        name: name.into(),
+        parent: parent.map(Into::into),
+        points,
+        radii,
+    }
+}
 
 fn line(a: V3, b: V3, step: f64) -> Vec<V3> {
     let n = ((b - a).norm() / step).ceil().max(1.0) as usize;
@@ -19,9 +28,9 @@ pub fn y_bifurcation() -> TubeNetwork {
     let (np, nl, nr) = (parent.len(), left.len(), right.len());
     TubeNetwork::new(
         vec![
-            ("parent".into(), None, parent, vec![5.0; np]),
-            ("left".into(), Some("parent".into()), left, vec![3.5; nl]),
-            ("right".into(), Some("parent".into()), right, vec![3.5; nr]),
+            branch("parent", None, parent, vec![5.0; np]),
+            branch("left", Some("parent"), left, vec![3.5; nl]),
+            branch("right", Some("parent"), right, vec![3.5; nr]),
         ],
         V3::new(0.0, 0.0, 2.0),
         V3::new(0.0, 0.0, 1.0),
@@ -60,11 +69,11 @@ pub fn synthetic_arch() -> TubeNetwork {
     let (nb, nl, ns) = (bct.len(), lcca.len(), asc.len());
     TubeNetwork::new(
         vec![
-            ("descending".into(), None, desc, desc_r),
-            ("arch".into(), Some("descending".into()), arch, arch_r),
-            ("bct".into(), Some("arch".into()), bct, vec![5.0; nb]),
-            ("lcca".into(), Some("arch".into()), lcca, vec![4.0; nl]),
-            ("ascending".into(), Some("arch".into()), asc, vec![13.0; ns]),
+            branch("descending", None, desc, desc_r),
+            branch("arch", Some("descending"), arch, arch_r),
+            branch("bct", Some("arch"), bct, vec![5.0; nb]),
+            branch("lcca", Some("arch"), lcca, vec![4.0; nl]),
+            branch("ascending", Some("arch"), asc, vec![13.0; ns]),
         ],
         V3::new(0.0, 0.0, 2.0),
         V3::new(0.0, 0.0, 1.0),
