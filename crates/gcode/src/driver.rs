@@ -33,7 +33,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::model::{Axis, RobotModel};
+use crate::model::{Axis, DialectKind, RobotModel};
 use crate::motion::{MotionError, MotionPlanner, PlannedMove, StepCommand};
 use crate::protocol::{Dialect, FirmwareInfo, PositionReport, Reply};
 use crate::transport::Transport;
@@ -83,9 +83,9 @@ pub enum DriverError {
         /// The configured bound.
         timeout_ms: u64,
     },
-    /// The transport reported end of file or an I/O error.
-    #[error("link lost: {0}")]
-    Disconnected(String),
+    /// The transport reported end of file or an I/O error, or the I/O thread is gone.
+    #[error("link lost")]
+    Disconnected(#[source] LinkLoss),
     /// The firmware halted (kill, M112 or a fatal error line).
     #[error("firmware halted: {0}")]
     FirmwareHalted(String),
@@ -101,23 +101,27 @@ pub enum DriverError {
     #[error("firmware restarted unexpectedly; position lost")]
     FirmwareRestarted,
     /// The firmware asked for a line the host no longer has or never sent.
-    #[error("firmware asked to resend line {requested}, host has lines {oldest}..{next}")]
+    #[error("firmware asked to resend line {requested}, {}", held_lines(*.oldest, *.next))]
     ResendUnavailable {
         /// Requested line.
         requested: u32,
-        /// Oldest line still stored.
-        oldest: u32,
+        /// Oldest line still stored (`None`: the store is empty).
+        oldest: Option<u32>,
         /// Next line number to be assigned.
         next: u32,
     },
     /// The handshake did not complete.
-    #[error("handshake failed at {stage}: {reason}")]
+    #[error("handshake failed at {stage}")]
     Handshake {
         /// Stage (M110, M115, setup, M114).
         stage: &'static str,
-        /// Why.
-        reason: String,
+        /// What went wrong at that stage.
+        #[source]
+        cause: Box<DriverError>,
     },
+    /// The robot model names a firmware dialect that has no implementation here.
+    #[error("dialect {0:?} is not implemented")]
+    UnsupportedDialect(DialectKind),
     /// A bounded wait ran out.
     #[error("{what} did not complete within {timeout_ms} ms")]
     Timeout {
@@ -138,9 +142,58 @@ pub enum DriverError {
     /// The M114 report lacks an axis of the model.
     #[error("M114 report lacks axis {0}")]
     MissingAxis(char),
+    /// The wait for an M114 report ended without one having been parsed.
+    #[error("no M114 position report received")]
+    NoPositionReport,
     /// An axis cannot be homed (rotation axes have no endstop).
     #[error("axis {0} cannot be homed")]
     NotHomable(Axis),
+}
+
+/// The host's stored lines, for [`DriverError::ResendUnavailable`].
+fn held_lines(oldest: Option<u32>, next: u32) -> String {
+    match oldest {
+        Some(oldest) => format!("host has lines {oldest}..{next}"),
+        None => format!("host holds no lines (next is {next})"),
+    }
+}
+
+/// Why the link to the board is gone ([`DriverError::Disconnected`]).
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum LinkLoss {
+    /// The transport read end of file (the port was closed).
+    #[error("end of file")]
+    EndOfFile,
+    /// Reading from the transport failed.
+    #[error("read failed")]
+    Read(#[source] Arc<std::io::Error>),
+    /// Writing to the transport failed.
+    #[error("write failed")]
+    Write(#[source] Arc<std::io::Error>),
+    /// The I/O thread could not be started.
+    #[error("cannot spawn the I/O thread")]
+    Spawn(#[source] Arc<std::io::Error>),
+    /// The I/O thread ended without recording a failure (a panic there).
+    #[error("the I/O thread ended")]
+    IoThreadEnded,
+}
+
+/// Equal when the same thing failed with the same kind of I/O error (`std::io::Error` itself
+/// has no equality).
+impl PartialEq for LinkLoss {
+    fn eq(&self, other: &Self) -> bool {
+        let same = |a: &std::io::Error, b: &std::io::Error| {
+            a.kind() == b.kind() && a.raw_os_error() == b.raw_os_error()
+        };
+        match (self, other) {
+            (LinkLoss::EndOfFile, LinkLoss::EndOfFile)
+            | (LinkLoss::IoThreadEnded, LinkLoss::IoThreadEnded) => true,
+            (LinkLoss::Read(a), LinkLoss::Read(b))
+            | (LinkLoss::Write(a), LinkLoss::Write(b))
+            | (LinkLoss::Spawn(a), LinkLoss::Spawn(b)) => same(a, b),
+            _ => false,
+        }
+    }
 }
 
 /// Counters of the link, for monitoring and tests.
@@ -298,10 +351,8 @@ impl Driver {
         cfg: DriverConfig,
     ) -> Result<Driver, DriverError> {
         let make_dialect = || {
-            crate::protocol::dialect_for(model.dialect).ok_or_else(|| DriverError::Handshake {
-                stage: "dialect",
-                reason: format!("dialect {:?} is not implemented", model.dialect),
-            })
+            crate::protocol::dialect_for(model.dialect)
+                .ok_or(DriverError::UnsupportedDialect(model.dialect))
         };
         let dialect = make_dialect()?;
         let own_dialect = make_dialect()?;
@@ -320,7 +371,7 @@ impl Driver {
                     let mut io = IoThread::new(Box::new(transport), dialect, cfg, shared);
                     io.run(rx);
                 })
-                .map_err(|e| DriverError::Disconnected(format!("cannot spawn I/O thread: {e}")))?
+                .map_err(|e| DriverError::Disconnected(LinkLoss::Spawn(Arc::new(e))))?
         };
         let mut d = Driver {
             tx,
@@ -341,7 +392,7 @@ impl Driver {
         let left = |d: Instant| d.saturating_duration_since(Instant::now());
         let fail = |stage: &'static str, e: DriverError| DriverError::Handshake {
             stage,
-            reason: e.to_string(),
+            cause: Box::new(e),
         };
         let _ = self.tx.send(Request::ResetLineNumbers);
         self.wait_until("M110 acknowledgement", left(deadline), |s| {
@@ -418,7 +469,7 @@ impl Driver {
     fn io_thread_gone(&self) {
         let mut s = self.shared.lock();
         if s.failure.is_none() {
-            s.failure = Some(DriverError::Disconnected("I/O thread ended".into()));
+            s.failure = Some(DriverError::Disconnected(LinkLoss::IoThreadEnded));
         }
     }
 
@@ -513,7 +564,7 @@ impl Driver {
             .lock()
             .last_position
             .clone()
-            .ok_or(DriverError::MissingAxis('?'))?;
+            .ok_or(DriverError::NoPositionReport)?;
         let model = self.planner.model().clone();
         let mut steps = [0i64; 4];
         let mut units = [0f64; 4];
@@ -719,7 +770,7 @@ impl IoThread {
             }
             // 3. Receive (bounded by the transport's read timeout).
             match self.port.read(&mut buf) {
-                Ok(0) => self.fail(DriverError::Disconnected("end of file".into())),
+                Ok(0) => self.fail(DriverError::Disconnected(LinkLoss::EndOfFile)),
                 Ok(n) => {
                     self.last_rx = Instant::now();
                     self.bytes_received += n as u64;
@@ -738,7 +789,7 @@ impl IoThread {
                         e.kind(),
                         ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
                     ) => {}
-                Err(e) => self.fail(DriverError::Disconnected(e.to_string())),
+                Err(e) => self.fail(DriverError::Disconnected(LinkLoss::Read(Arc::new(e)))),
             }
             // 4. Timers.
             if self.failure.is_none() {
@@ -838,7 +889,7 @@ impl IoThread {
         match self.port.write_all(bytes).and_then(|_| self.port.flush()) {
             Ok(()) => true,
             Err(e) => {
-                self.fail(DriverError::Disconnected(format!("write failed: {e}")));
+                self.fail(DriverError::Disconnected(LinkLoss::Write(Arc::new(e))));
                 false
             }
         }
@@ -866,7 +917,7 @@ impl IoThread {
             let Some(cmd) = self.store.get(&n).cloned() else {
                 self.fail(DriverError::ResendUnavailable {
                     requested: n,
-                    oldest: self.store.keys().next().copied().unwrap_or(n),
+                    oldest: self.store.keys().next().copied(),
                     next: self.next_line,
                 });
                 return;
@@ -997,7 +1048,7 @@ impl IoThread {
         if r > self.next_line {
             self.fail(DriverError::ResendUnavailable {
                 requested: r,
-                oldest: self.store.keys().next().copied().unwrap_or(0),
+                oldest: self.store.keys().next().copied(),
                 next: self.next_line,
             });
             return;
@@ -1013,7 +1064,7 @@ impl IoThread {
         if r < self.next_line && !self.store.contains_key(&r) {
             self.fail(DriverError::ResendUnavailable {
                 requested: r,
-                oldest: self.store.keys().next().copied().unwrap_or(0),
+                oldest: self.store.keys().next().copied(),
                 next: self.next_line,
             });
             return;

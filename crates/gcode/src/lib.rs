@@ -21,7 +21,7 @@ pub mod protocol;
 pub mod sim;
 pub mod transport;
 
-pub use driver::{Driver, DriverConfig, DriverError, LinkStats, LinkStatus, Reconciled};
+pub use driver::{Driver, DriverConfig, DriverError, LinkLoss, LinkStats, LinkStatus, Reconciled};
 pub use model::{Axis, RobotModel};
 pub use motion::{Clamp, MotionPlanner, PlannedMove, StepCommand};
 pub use sim::{Faults, SimConfig, SimMarlin};

@@ -210,7 +210,8 @@ pub enum ModelError {
     /// TOML syntax error, unknown or missing field, wrong type.
     #[error("robot model {origin}: {message}")]
     Parse {
-        /// File name or "<string>".
+        /// Where the text came from, as the caller named it (a file name, or
+        /// `<built-in study robot>` for the compiled-in model).
         origin: String,
         /// `line L, column C: ` (when the parser knows where) and what is wrong, in the
         /// file's terms (tables, numbers), not the loader's Rust types.
@@ -219,7 +220,8 @@ pub enum ModelError {
     /// A field has a value that makes no sense.
     #[error("robot model {origin}: field `{field}` {reason}")]
     Invalid {
-        /// File name or "<string>".
+        /// Where the text came from, as the caller named it (a file name, or
+        /// `<built-in study robot>` for the compiled-in model).
         origin: String,
         /// Dotted field path, e.g. `wire_translation.steps_per_mm`.
         field: String,

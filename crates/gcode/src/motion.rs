@@ -425,7 +425,44 @@ mod tests {
         assert_eq!(l, 4.0);
         let mut a = m.travel_acceleration_mm_per_s2;
         a = a.min(2000.0 * l / 4.0).min(10000.0 * l / 20.0);
-        assert!((trapezoid_duration(l, v, a) - 0.2).abs() < 1e-9);
+        // The move cruises (l >= v^2/a), so it spends v/a s accelerating, v/a s braking and the
+        // rest at v: the area under that velocity profile must be the move's length.
+        assert!(
+            l >= v * v / a,
+            "v {v}, a {a}: the move should reach its cruise speed"
+        );
+        let cruise_s = 0.2 - 2.0 * v / a;
+        assert!(cruise_s > 0.0);
+        let covered = v * cruise_s + 2.0 * (0.5 * v * (v / a));
+        assert!((covered - l).abs() < 1e-9, "covers {covered} mm of {l}");
+        assert!((closed_form_duration(l, v, a) - 0.2).abs() < 1e-9);
+    }
+
+    /// Rest-to-rest trapezoid duration written out here, not by [`trapezoid_duration`]: d/v + v/a
+    /// when the cruise speed is reached (d >= v^2/a), else a triangle of 2 sqrt(d/a).
+    fn closed_form_duration(d: f64, v: f64, a: f64) -> f64 {
+        if d >= v * v / a {
+            d / v + v / a
+        } else {
+            2.0 * (d / a).sqrt()
+        }
+    }
+
+    #[test]
+    fn trapezoid_duration_matches_the_closed_form() {
+        // (d, v, a, expected s): a cruising move, the boundary, two triangles, and a zero move.
+        let cases = [
+            (10.0, 50.0, 1000.0, 0.25),
+            (2.5, 50.0, 1000.0, 0.1),
+            (1.0, 50.0, 1000.0, 2.0 * 0.001f64.sqrt()),
+            (0.004, 20.0, 100.0, 2.0 * 0.00004f64.sqrt()),
+            (0.0, 20.0, 100.0, 0.0),
+        ];
+        for (d, v, a, expected) in cases {
+            let t = trapezoid_duration(d, v, a);
+            assert!((t - expected).abs() < 1e-12, "d {d} v {v} a {a}: {t} s");
+            assert!((t - closed_form_duration(d, v, a)).abs() < 1e-12);
+        }
     }
 
     #[test]

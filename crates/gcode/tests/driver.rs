@@ -1,5 +1,5 @@
 //! Driver features beyond the conformance suite: homing, absolute mode, ADVANCED_OK, the settle
-//! delay, and model errors surfacing at connect.
+//! delay, model errors surfacing at connect, and the causes a failed connect carries.
 
 mod common;
 
@@ -8,7 +8,7 @@ use std::time::Duration;
 use common::{Link, SPEEDUP, connect, sim_position, step_blocking, test_config};
 use gcode::model::STUDY_ROBOT_TOML;
 use gcode::transport::spawn_memory_sim;
-use gcode::{Axis, Driver, DriverError, RobotModel, SimConfig, StepCommand};
+use gcode::{Axis, Driver, DriverError, LinkLoss, RobotModel, SimConfig, StepCommand};
 
 #[test]
 fn homing_goes_wire_first_and_reconciles() {
@@ -244,4 +244,80 @@ fn every_firmware_line_is_kept_for_the_recording_once() {
     assert_eq!(d.take_replies(), (Vec::new(), 0), "taken once");
     drop(d);
     sim.stop();
+}
+
+/// A port whose cable is pulled: every write fails, reads see nothing.
+struct PulledCable;
+
+impl std::io::Read for PulledCable {
+    fn read(&mut self, _buf: &mut [u8]) -> std::io::Result<usize> {
+        std::thread::sleep(Duration::from_millis(1));
+        Err(std::io::ErrorKind::TimedOut.into())
+    }
+}
+
+impl std::io::Write for PulledCable {
+    fn write(&mut self, _buf: &[u8]) -> std::io::Result<usize> {
+        Err(std::io::Error::new(
+            std::io::ErrorKind::BrokenPipe,
+            "cable pulled",
+        ))
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+#[test]
+fn a_failed_handshake_keeps_its_cause_down_to_the_os_error() {
+    let err = match Driver::connect(PulledCable, RobotModel::study_robot(), test_config()) {
+        Ok(_) => panic!("connected through a pulled cable"),
+        Err(e) => e,
+    };
+    let DriverError::Handshake { stage, cause } = &err else {
+        panic!("expected a handshake failure, got {err:?}");
+    };
+    assert_eq!(*stage, "M110");
+    let DriverError::Disconnected(LinkLoss::Write(io)) = cause.as_ref() else {
+        panic!("expected a failed write, got {cause:?}");
+    };
+    assert_eq!(io.kind(), std::io::ErrorKind::BrokenPipe);
+    // Each level says what failed once; the chain below it says why.
+    let mut chain = Vec::new();
+    let mut next: Option<&dyn std::error::Error> = Some(&err);
+    while let Some(e) = next {
+        chain.push(e.to_string());
+        next = e.source();
+    }
+    assert_eq!(
+        chain,
+        [
+            "handshake failed at M110",
+            "link lost",
+            "write failed",
+            "cable pulled"
+        ]
+    );
+}
+
+#[test]
+fn a_resend_with_nothing_stored_says_so() {
+    let none = DriverError::ResendUnavailable {
+        requested: 5,
+        oldest: None,
+        next: 3,
+    };
+    assert_eq!(
+        none.to_string(),
+        "firmware asked to resend line 5, host holds no lines (next is 3)"
+    );
+    let some = DriverError::ResendUnavailable {
+        requested: 1,
+        oldest: Some(2),
+        next: 4,
+    };
+    assert_eq!(
+        some.to_string(),
+        "firmware asked to resend line 1, host has lines 2..4"
+    );
 }
