@@ -8,8 +8,9 @@
 //! [`WeightsError`] variant and no input can panic.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
-use crate::error::WeightsError;
+use crate::error::{HeaderJsonProblem, WeightsError};
 
 /// Largest header accepted (the same limit as the reference implementation: 100 MB).
 const MAX_HEADER_BYTES: u64 = 100_000_000;
@@ -84,11 +85,13 @@ pub(crate) fn parse(bytes: &[u8]) -> Result<Container<'_>, WeightsError> {
     })?;
     let json: serde_json::Value =
         serde_json::from_str(header).map_err(|err| WeightsError::HeaderJson {
-            message: err.to_string(),
+            problem: HeaderJsonProblem::Syntax(Arc::new(err)),
         })?;
     let serde_json::Value::Object(entries) = json else {
         return Err(WeightsError::HeaderJson {
-            message: format!("the top level is {}", json_kind(&json)),
+            problem: HeaderJsonProblem::NotAnObject {
+                found: json_kind(&json),
+            },
         });
     };
 

@@ -5,6 +5,7 @@
 //! names the tensor or metadata key at fault.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 
 /// Why a byte buffer is not a valid policy weight file (format in the crate README).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -33,10 +34,11 @@ pub enum WeightsError {
         offset: usize,
     },
     /// The header is not a JSON object.
-    #[error("the safetensors header is not a JSON object: {message}")]
+    #[error("the safetensors header is not a JSON object")]
     HeaderJson {
-        /// The JSON parser's message (with line and column).
-        message: String,
+        /// Why not: the JSON parser's error, or what the top level is instead.
+        #[source]
+        problem: HeaderJsonProblem,
     },
     /// A tensor entry of the header lacks a field or has one of the wrong type.
     #[error("the header entry of tensor `{tensor}` is malformed: {problem}")]
@@ -188,6 +190,39 @@ pub enum WeightsError {
         /// The value.
         value: f32,
     },
+}
+
+/// Why a safetensors header is not a JSON object ([`WeightsError::HeaderJson`]).
+#[derive(Debug, Clone, thiserror::Error)]
+#[non_exhaustive]
+pub enum HeaderJsonProblem {
+    /// The header is not valid JSON; the parser's error says where (line and column).
+    #[error(transparent)]
+    Syntax(Arc<serde_json::Error>),
+    /// The header is valid JSON but its top level is not an object.
+    #[error("the top level is {found}")]
+    NotAnObject {
+        /// What the top level is ("an array", "a number", ...).
+        found: &'static str,
+    },
+}
+
+/// Equal when the parser failed the same way at the same place (`serde_json::Error` itself has
+/// no equality), or the top level is the same kind of value.
+impl PartialEq for HeaderJsonProblem {
+    fn eq(&self, other: &Self) -> bool {
+        match (self, other) {
+            (HeaderJsonProblem::Syntax(a), HeaderJsonProblem::Syntax(b)) => {
+                (a.classify(), a.line(), a.column(), a.to_string())
+                    == (b.classify(), b.line(), b.column(), b.to_string())
+            }
+            (
+                HeaderJsonProblem::NotAnObject { found: a },
+                HeaderJsonProblem::NotAnObject { found: b },
+            ) => a == b,
+            _ => false,
+        }
+    }
 }
 
 /// Why a policy file could not be loaded from disk.

@@ -25,7 +25,7 @@ mod network;
 mod policy;
 
 pub use container::{TensorData, encode};
-pub use error::{ActError, LoadError, StateError, WeightsError};
+pub use error::{ActError, HeaderJsonProblem, LoadError, StateError, WeightsError};
 pub use metadata::{
     Activation, FORMAT_NAME, FORMAT_VERSION, METADATA_KEYS, ObsNormalization, PolicyMetadata,
     Provenance, Squash,

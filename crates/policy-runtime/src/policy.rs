@@ -8,16 +8,23 @@ use crate::network::{LstmState, Network, Workspace};
 
 /// One agent: the loaded network, its recurrent state and scratch buffers.
 ///
-/// ```no_run
+/// ```
 /// # fn main() -> Result<(), Box<dyn std::error::Error>> {
-/// let mut policy = policy_runtime::Policy::from_path("assets/policies/a1.safetensors")?;
+/// // The shipped HM-MARL-1 femoral agent (the path is relative to the repository root).
+/// let path = "assets/policies/hm-marl-1/A1.safetensors";
+/// # let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(path);
+/// let mut policy = policy_runtime::Policy::from_path(path)?;
 /// let obs = [0.0f32; 18];
 /// let mut action = [0.0f32; 4];
 /// policy.reset(); // episode start (or agent hand-over)
 /// policy.act(&obs, &mut action)?;
 /// let snapshot = policy.state().clone();
-/// policy.act(&obs, &mut action)?;
+/// let mut second = [0.0f32; 4];
+/// policy.act(&obs, &mut second)?;
 /// policy.restore(&snapshot)?; // back to the state after the first step
+/// let mut again = [0.0f32; 4];
+/// policy.act(&obs, &mut again)?;
+/// assert_eq!(again, second);
 /// # Ok(()) }
 /// ```
 #[derive(Debug, Clone)]

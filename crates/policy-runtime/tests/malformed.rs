@@ -5,7 +5,9 @@ mod common;
 
 use std::collections::BTreeMap;
 
-use policy_runtime::{Activation, ObsNormalization, Policy, TensorData, WeightsError, encode};
+use policy_runtime::{
+    Activation, HeaderJsonProblem, ObsNormalization, Policy, TensorData, WeightsError, encode,
+};
 use proptest::prelude::*;
 
 fn small() -> policy_runtime::PolicyMetadata {
@@ -84,12 +86,29 @@ fn header_not_utf8() {
 
 #[test]
 fn header_not_json_or_not_an_object() {
-    assert!(matches!(
-        load(&raw("{\"a\":", &[])),
-        WeightsError::HeaderJson { .. }
-    ));
+    // The parser's error is the source, with its position: the header is cut after 5 bytes.
+    let err = load(&raw("{\"a\":", &[]));
+    let WeightsError::HeaderJson {
+        problem: HeaderJsonProblem::Syntax(json),
+    } = &err
+    else {
+        panic!("expected a JSON syntax error, got {err:?}");
+    };
+    assert_eq!((json.line(), json.column()), (1, 5), "{json}");
+    let source = std::error::Error::source(&err).expect("the parser's error is the source");
+    assert_eq!(source.to_string(), json.to_string());
+
     let err = load(&raw("[1, 2]", &[]));
-    assert!(matches!(&err, WeightsError::HeaderJson { message } if message.contains("an array")));
+    assert_eq!(
+        err,
+        WeightsError::HeaderJson {
+            problem: HeaderJsonProblem::NotAnObject { found: "an array" }
+        }
+    );
+    assert_eq!(
+        std::error::Error::source(&err).map(|s| s.to_string()),
+        Some("the top level is an array".to_owned())
+    );
 }
 
 #[test]
