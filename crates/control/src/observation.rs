@@ -1,9 +1,12 @@
 //! The study's observation, built from tracked 2-D points only.
 //!
-//! The same [`ObservationBuilder`] runs in simulation (fed by the simulator's projected tracking
-//! points) and in the robot loop (fed by the tracker's points through the calibration), so an
-//! agent sees the same numbers for the same image. It never reads simulator internals. It lives
-//! in `control` because both the navigation environment and the robot loop build on it.
+//! The same [`ObservationBuilder`] runs in simulation (`nav_env::NavEnv` feeds it the
+//! simulator's projected tracking points) and in the robot loop ([`crate::Controller`], which
+//! `hmmarl run` and `hmmarl rehearse` drive, feeds it the tracker's points mapped through the
+//! calibration, by way of [`crate::Perception`]), so an agent sees the same numbers for the same
+//! image; nav-env's `tests/controller.rs` holds the two to the same bits on whole episodes. It
+//! never reads simulator internals. It lives in `control` because `nav-env` depends on `control`,
+//! not the other way round, and both build on it.
 //!
 //! Layout (18 `f32`, all in `[-1, 1]`):
 //!
