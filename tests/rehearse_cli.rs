@@ -91,12 +91,13 @@ fn run_ending_faults_quick_stop_within_a_period() {
         e["link_failure"].as_str().unwrap().contains("link lost"),
         "{e}"
     );
-    // The board goes silent at 30: silence is two periods without an `ok`; it stops reading,
-    // so the lines sent after it were never executed.
+    // The board goes silent at 30: a rehearsal's silence is two periods and at least 1 s of
+    // wall time without an `ok` (at 5 times real time, 37.5 periods); it stops reading, so the
+    // lines sent after it were never executed.
     let e = rehearse(&["--fault", "board-silent@30", "--max-steps", "100"]);
     assert_eq!(e["state"], "Faulted(BoardSilent)");
     let stop = u(&e["quick_stop_at"]);
-    assert!((32..=35).contains(&stop), "{e}");
+    assert!((64..=76).contains(&stop), "{e}");
     assert_eq!(u(&e["left_running_at"]), stop);
     assert!(
         u(&e["g1_executed"]) <= 31 && u(&e["g1_sent"]) > u(&e["g1_executed"]),
@@ -253,7 +254,9 @@ fn recordings_replay_bit_for_bit() {
         .and_then(|s| s.split(' ').next())
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("{t}"));
-    assert!((91..=96).contains(&ticks), "board silent at 90: {t}");
+    // Silence is declared after 1 s of wall time without an `ok`: 150 periods at 20 times real
+    // time.
+    assert!((235..=260).contains(&ticks), "board silent at 90: {t}");
     // Cut off in the middle (as by a crash): the ticks before the cut replay.
     let bytes = std::fs::read(&path).unwrap();
     let cut = dir.path().join("cut.mcap");
@@ -292,11 +295,22 @@ fn the_binary_alone_rehearses_on_its_built_in_agents() {
     let dir = tempfile::tempdir().unwrap();
     let bin = dir.path().join("hmmarl");
     std::fs::copy(env!("CARGO_BIN_EXE_hmmarl"), &bin).unwrap();
-    let out = Command::new(&bin)
-        .args(["rehearse", "--fast", "--quiet", "--max-steps", "40"])
-        .current_dir(dir.path())
-        .output()
-        .unwrap();
+    // A test thread forking while the copy's write handle is open makes exec fail with
+    // ETXTBSY until that child has exec'd: retry briefly.
+    let mut tries = 0;
+    let out = loop {
+        match Command::new(&bin)
+            .args(["rehearse", "--fast", "--quiet", "--max-steps", "40"])
+            .current_dir(dir.path())
+            .output()
+        {
+            Err(e) if e.kind() == std::io::ErrorKind::ExecutableFileBusy && tries < 50 => {
+                tries += 1;
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            r => break r.unwrap(),
+        }
+    };
     let t = text(&out);
     assert!(out.status.success(), "{t}");
     // 40 periods are too few to arrive; the run ends at the step limit with the judge's verdict.

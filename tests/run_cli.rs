@@ -286,6 +286,19 @@ impl Bench {
     }
 }
 
+/// `hmmarl replay` re-runs the recording bit for bit.
+fn assert_replays(record: &std::path::Path) {
+    let out = Command::new(BIN)
+        .arg("replay")
+        .arg(record)
+        .output()
+        .unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("every output identical"), "{text}");
+}
+
 /// Start, tracker loss and return, a malformed sample, pause and resume, abort: each shows in
 /// the published status as its state; the run ends cleanly and replays bit for bit.
 #[test]
@@ -342,15 +355,7 @@ fn the_operator_and_the_tracker_drive_the_safe_states_of_a_run() {
     assert!(text.contains("controller Done(Aborted)"), "{text}");
     assert!(text.contains("tip samples rejected 1"), "{text}");
 
-    let out = Command::new(BIN)
-        .arg("replay")
-        .arg(&record)
-        .output()
-        .unwrap();
-    let replay =
-        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{replay}");
-    assert!(replay.contains("every output identical"), "{replay}");
+    assert_replays(&record);
 }
 
 /// The board vanishes mid-run (its process is killed): the run faults, quick-stops and exits
@@ -374,16 +379,7 @@ fn a_lost_board_faults_the_run_into_its_safe_state() {
     let (ok, text, record, _dir) = b.finish();
     assert!(!ok, "{text}");
     assert!(text.contains("fault: board"), "{text}");
-    let out = Command::new(BIN)
-        .arg("replay")
-        .arg(&record)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_replays(&record);
 }
 
 /// The robot model on the PC puts the catheter carriage's zero 80 mm nearer than the real
@@ -484,14 +480,5 @@ fn a_released_dead_man_switch_pauses_the_run() {
     send(&b.operator, 6, CommandKind::Abort);
     let (ok, text, record, _dir) = b.finish();
     assert!(ok, "{text}");
-    let out = Command::new(BIN)
-        .arg("replay")
-        .arg(&record)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_replays(&record);
 }

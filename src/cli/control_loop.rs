@@ -26,13 +26,35 @@ use tsm::{Agent, Projection};
 
 use super::record::{ERROR, Recorder, WARNING};
 
+/// `hm` or `sa`, as `--mode` and a recording's `/config` spell the agents' organisation.
+pub fn parse_mode(s: &str) -> Option<Mode> {
+    match s {
+        "hm" => Some(Mode::Hm),
+        "sa" => Some(Mode::Sa),
+        _ => None,
+    }
+}
+
+/// The robot model of `--robot FILE`, or the built-in study robot.
+pub fn load_robot(path: Option<&std::path::Path>) -> anyhow::Result<gcode::RobotModel> {
+    Ok(match path {
+        Some(p) => gcode::RobotModel::load(p)?,
+        None => gcode::RobotModel::study_robot(),
+    })
+}
+
 /// The controller of a run or a rehearsal: the C-arm's projection, boxed agents.
 pub type LoopController = Controller<CArmProjection, Box<dyn Agent>>;
 
-/// Board silence: lines in flight and no `ok` for two control periods (of the loop's clock),
-/// and at least this long of wall time (a Marlin board acks a buffered line within
-/// milliseconds; the floor keeps an accelerated clock from calling scheduling jitter silence).
-const SILENCE_FLOOR: Duration = Duration::from_millis(25);
+/// Board silence on the robot: lines in flight and no `ok` for two control periods and at
+/// least this long (a Marlin board acks a buffered line within milliseconds; 250 ms is about
+/// two periods of the study's 7.5 Hz clock).
+pub const SILENCE_FLOOR: Duration = Duration::from_millis(250);
+
+/// The same for a rehearsal: its simulated board is a thread of this machine, which on a busy
+/// machine may wait for a core for hundreds of milliseconds (measured: an accelerated
+/// rehearsal beside two compilers faulted after 250 ms); that is scheduling, not a silent board.
+pub const REHEARSAL_SILENCE_FLOOR: Duration = Duration::from_secs(1);
 
 /// What the loop counted.
 #[derive(Debug, Clone, Default)]
@@ -66,6 +88,7 @@ pub struct ControlLoop {
     pub stats: LoopStats,
     dt_s: f64,
     period: Duration,
+    silence_floor: Duration,
     last_oks: u64,
     last_ok_time: Instant,
     was_running: bool,
@@ -81,15 +104,18 @@ pub struct Period {
 
 impl ControlLoop {
     /// Joins the pieces; `dt_s` is the control period of the loop's clock, `period` its wall
-    /// time (shorter on an accelerated rehearsal clock).
+    /// time (shorter on an accelerated rehearsal clock); the board is silent after two periods
+    /// and at least `silence_floor` of wall time without an `ok`.
     pub fn new(
         controller: LoopController,
         driver: Driver,
         recorder: Option<Recorder>,
         dt_s: f64,
         period: Duration,
+        silence_floor: Duration,
     ) -> Self {
         Self {
+            silence_floor,
             controller,
             driver,
             recorder,
@@ -115,7 +141,7 @@ impl ControlLoop {
                 DriverError::LinkTimeout { .. } => Fault::BoardSilent,
                 _ => Fault::BoardError,
             })]
-        } else if self.last_ok_time.elapsed() > (2 * self.period).max(SILENCE_FLOOR) {
+        } else if self.last_ok_time.elapsed() > (2 * self.period).max(self.silence_floor) {
             vec![Event::Fault(Fault::BoardSilent)]
         } else {
             Vec::new()

@@ -29,7 +29,8 @@ use tracker_ipc::transport::{OperatorPublisher, StatusSubscriber, TipPublisher};
 use tracker_ipc::{CommandKind, Delivery, IpcSettings, Operator, TrackedTip, ipc};
 
 use super::control_loop::{
-    ControlLoop, IpcInputs, LoopController, Tracked, live_view, output_json, status_json,
+    ControlLoop, IpcInputs, LoopController, REHEARSAL_SILENCE_FLOOR, Tracked, live_view,
+    load_robot, output_json, parse_mode, status_json,
 };
 use nalgebra::Matrix3;
 use nav_env::{EnvOptions, EpisodeRecord, Mode, NavEnv, SubTask, Task, metrics};
@@ -261,15 +262,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("--noise-px {}: expected a number >= 0", args.noise_px);
     }
     let task: Task = args.task.parse()?;
-    let mode = match args.mode.as_str() {
-        "hm" => Mode::Hm,
-        "sa" => Mode::Sa,
-        m => bail!("--mode {m}: expected hm or sa"),
-    };
-    let robot = match &args.robot {
-        Some(p) => RobotModel::load(p)?,
-        None => RobotModel::study_robot(),
-    };
+    let mode = parse_mode(&args.mode)
+        .with_context(|| format!("--mode {}: expected hm or sa", args.mode))?;
+    let robot = load_robot(args.robot.as_deref())?;
     let tree = super::eval::load_anatomy(&args.anatomy)?;
     let mut options = EnvOptions::evaluation();
     options.mode = mode;
@@ -770,7 +765,14 @@ fn episode(
     let dt = 1.0 / FRAME_HZ;
     let period = Duration::from_secs_f64(dt / speed);
     let period_ns = (dt * 1e9) as u64;
-    let mut lp = ControlLoop::new(controller, driver, recorder, dt, period);
+    let mut lp = ControlLoop::new(
+        controller,
+        driver,
+        recorder,
+        dt,
+        period,
+        REHEARSAL_SILENCE_FLOOR,
+    );
     let projection = *lp.controller.routes()[0].perception.projection();
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7265_6865_6172_7365);
     let noise = Normal::new(0.0, args.noise_px.max(1e-300)).context("noise")?;
@@ -1253,11 +1255,8 @@ pub fn replay(args: ReplayArgs) -> anyhow::Result<()> {
                 .with_context(|| format!("{file}: /config heartbeat_ns"))?,
         ),
     };
-    let mode = match str_field("mode")?.as_str() {
-        "hm" => Mode::Hm,
-        "sa" => Mode::Sa,
-        m => bail!("{file}: /config mode {m:?}"),
-    };
+    let mode = str_field("mode")?;
+    let mode = parse_mode(&mode).with_context(|| format!("{file}: /config mode {mode:?}"))?;
     let agents_dir = match str_field("agents")?.as_str() {
         "built-in" => PathBuf::from(DEFAULT_AGENTS),
         d => PathBuf::from(d),
@@ -1276,8 +1275,8 @@ pub fn replay(args: ReplayArgs) -> anyhow::Result<()> {
         }
     }
     let robot = match str_field("robot")?.as_str() {
-        "built-in" => RobotModel::study_robot(),
-        p => RobotModel::load(Path::new(p))?,
+        "built-in" => load_robot(None)?,
+        p => load_robot(Some(Path::new(p)))?,
     };
     let tree = super::eval::load_anatomy(&str_field("anatomy")?)?;
     let mut options = EnvOptions::evaluation();

@@ -17,11 +17,13 @@ use anyhow::{Context, bail};
 use control::{Calibration, Command, State, TrackedFrame};
 use gcode::transport::open_serial;
 use gcode::{Driver, DriverConfig, RobotModel};
-use nav_env::{EnvOptions, Mode, NavEnv, Task};
+use nav_env::{EnvOptions, NavEnv, Task};
 use serde_json::json;
 use tracker_ipc::IpcSettings;
 
-use super::control_loop::{ControlLoop, IpcInputs, Tracked, live_view, status_json};
+use super::control_loop::{
+    ControlLoop, IpcInputs, SILENCE_FLOOR, Tracked, live_view, load_robot, parse_mode, status_json,
+};
 use super::record::{Recorder, WARNING};
 use super::rehearse::{self, DEFAULT_AGENTS, RECORDING_FORMAT};
 
@@ -89,15 +91,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let task: Task = args.task.parse()?;
-    let mode = match args.mode.as_str() {
-        "hm" => Mode::Hm,
-        "sa" => Mode::Sa,
-        m => bail!("--mode {m}: expected hm or sa"),
-    };
-    let robot = match &args.robot {
-        Some(p) => RobotModel::load(p)?,
-        None => RobotModel::study_robot(),
-    };
+    let mode = parse_mode(&args.mode)
+        .with_context(|| format!("--mode {}: expected hm or sa", args.mode))?;
+    let robot = load_robot(args.robot.as_deref())?;
     let calibration = match &args.calibration {
         Some(p) => Calibration::load(p)?,
         None => Calibration::from_matrix(
@@ -154,7 +150,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let dt = 1.0 / args.rate_hz;
     let period = Duration::from_secs_f64(dt);
-    let mut lp = ControlLoop::new(controller, driver, recorder, dt, period);
+    let mut lp = ControlLoop::new(controller, driver, recorder, dt, period, SILENCE_FLOOR);
     eprintln!(
         "hmmarl run: {} ({} agents) on {}, board on {}, tracker on {:?}; armed, waiting for the \
          operator's start (`hmmarl tracker operator start`)",
