@@ -940,7 +940,11 @@ fn episode(
         eprintln!();
     }
     let quick_stop_at = lp.stats.quick_stop_at;
-    let link_failure = lp.driver.failure().map(|f| f.to_string());
+    // The whole chain (the driver's error names the loss; its source, the OS's reason).
+    let link_failure = lp
+        .driver
+        .failure()
+        .map(|f| format!("{:#}", anyhow::Error::new(f)));
     if quick_stop_at.is_none() {
         // A normal end: let the board finish what it accepted, then stop it.
         let _ = lp.driver.wait_idle(Duration::from_secs(2));

@@ -20,7 +20,14 @@ use crate::{
 
 /// Maps a load error to its exception class; `context` prefixes the message (the file name).
 fn load_error(err: &WeightsError, context: &str) -> PyErr {
-    let message = format!("{context}{err}");
+    // The whole chain: a typed source (e.g. the JSON parser's line and column) is not repeated
+    // in the top-level message.
+    let mut message = format!("{context}{err}");
+    let mut source = std::error::Error::source(err);
+    while let Some(s) = source {
+        message.push_str(&format!(": {s}"));
+        source = s.source();
+    }
     match err {
         WeightsError::TooShort { .. }
         | WeightsError::HeaderLength { .. }
