@@ -128,6 +128,9 @@ const EXTREMES: [&str; 16] = [
     "\"\"",
 ];
 
+/// The input being run and since when (shared with the watchdog).
+type Running = Arc<Mutex<Option<(Instant, Vec<u8>)>>>;
+
 /// Where a watchdog writes an input that ran past ten times the hang limit before it ends the
 /// process (a hang cannot be interrupted in-process, and a hung fuzz run must not hang CI).
 pub fn hang_file(target: &str) -> std::path::PathBuf {
@@ -141,7 +144,7 @@ pub fn hang_file(target: &str) -> std::path::PathBuf {
 /// input still running after ten times `hang` is written to [`hang_file`] and the process exits
 /// with status 3.
 pub fn fuzz(target: &Target, inputs: u64, seed: u64, hang: Duration) -> Report {
-    let current: Arc<Mutex<Option<(Instant, Vec<u8>)>>> = Arc::new(Mutex::new(None));
+    let current: Running = Arc::new(Mutex::new(None));
     let done = Arc::new(AtomicBool::new(false));
     let watchdog = {
         let (current, done, name) = (current.clone(), done.clone(), target.name);
