@@ -397,3 +397,29 @@ fn bad_arguments_are_clear_errors() {
         assert!(!t.contains("panicked"), "{t}");
     }
 }
+
+/// Found by libFuzzer (`mcap_recording`): a schema name whose length prefix says 4 GiB, in a
+/// file of 8 KiB, made the `mcap` reader reserve 4 GiB; under a 1 GB address-space limit (a
+/// small robot PC, strict overcommit) `hmmarl replay` aborted. Every length prefix is now
+/// checked against its record first: a clear error naming the record.
+#[test]
+fn a_recording_with_a_huge_string_length_is_an_error_not_an_abort() {
+    let fixture = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/mcap-huge-string-length.mcap"
+    );
+    let out = Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -v 1000000; exec '{}' replay '{fixture}'",
+            env!("CARGO_BIN_EXE_hmmarl")
+        ))
+        .output()
+        .unwrap();
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    assert!(
+        t.contains("not an MCAP recording (record 0x03: a string of 4177526794 bytes"),
+        "{t}"
+    );
+}

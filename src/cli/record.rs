@@ -172,6 +172,7 @@ pub fn read(path: &Path) -> anyhow::Result<Messages> {
 
 /// [`read`] on the file's bytes; `name` for messages.
 pub fn read_bytes(bytes: &[u8], name: &str) -> anyhow::Result<Messages> {
+    lengths::check(bytes).map_err(|e| anyhow::anyhow!("{name}: not an MCAP recording ({e})"))?;
     let mut out = Vec::new();
     let mut cut_off = None;
     for m in mcap::MessageStream::new(bytes).with_context(|| format!("{name}: not an MCAP file"))? {
@@ -224,4 +225,159 @@ pub fn example_bytes() -> anyhow::Result<Vec<u8>> {
     let bytes = std::fs::read(&path)?;
     let _ = std::fs::remove_dir_all(&dir);
     Ok(bytes)
+}
+
+/// A check of every length prefix in an MCAP file against the record that holds it (MCAP
+/// specification, records of version 0), before the `mcap` crate reads it: mcap 0.26 reserves a
+/// string's declared length before reading it, so one corrupt length in a small file asks for
+/// up to 4 GiB and the process aborts (found by libFuzzer on `hmmarl replay`'s reader). Only
+/// lengths are checked; everything else is left to the reader. Unknown opcodes are skipped.
+mod lengths {
+    const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+    /// Reads a record's fields in order; every failure is a field running past the record.
+    struct Fields<'a>(&'a [u8], u8);
+
+    impl<'a> Fields<'a> {
+        fn take(&mut self, n: u64, what: &str) -> Result<&'a [u8], String> {
+            let n = usize::try_from(n)
+                .ok()
+                .filter(|&n| n <= self.0.len())
+                .ok_or_else(|| {
+                    format!(
+                        "record 0x{:02x}: {what} of {n} bytes in {} remaining",
+                        self.1,
+                        self.0.len()
+                    )
+                })?;
+            let (head, rest) = self.0.split_at(n);
+            self.0 = rest;
+            Ok(head)
+        }
+        fn skip(&mut self, n: u64) -> Result<(), String> {
+            self.take(n, "fixed fields").map(|_| ())
+        }
+        fn u32(&mut self) -> Result<u32, String> {
+            let b = self.take(4, "a length")?;
+            Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        }
+        fn u64(&mut self) -> Result<u64, String> {
+            let b = self.take(8, "a length")?;
+            Ok(u64::from_le_bytes(b.try_into().expect("8 bytes")))
+        }
+        /// A string or a byte array with a u32 length.
+        fn prefixed32(&mut self) -> Result<&'a [u8], String> {
+            let n = self.u32()?;
+            self.take(u64::from(n), "a string")
+        }
+        /// A map of strings to strings (u32 byte length, then the pairs).
+        fn string_map(&mut self) -> Result<(), String> {
+            let mut map = Fields(self.prefixed32()?, self.1);
+            while !map.0.is_empty() {
+                map.prefixed32()?;
+                map.prefixed32()?;
+            }
+            Ok(())
+        }
+    }
+
+    /// Checks the records of a file (with its magic) or of a chunk (without).
+    pub fn check(bytes: &[u8]) -> Result<(), String> {
+        let body = bytes.strip_prefix(MAGIC).ok_or("no MCAP magic")?;
+        records(body)
+    }
+
+    fn records(mut b: &[u8]) -> Result<(), String> {
+        while b.len() >= 9 && !b.starts_with(MAGIC) {
+            let op = b[0];
+            let len = u64::from_le_bytes(b[1..9].try_into().expect("8 bytes"));
+            let rest = &b[9..];
+            // A record running past the end is a file cut off (a crash): the reader keeps what
+            // came before it.
+            let Some(n) = usize::try_from(len).ok().filter(|&n| n <= rest.len()) else {
+                return Ok(());
+            };
+            let (body, after) = rest.split_at(n);
+            b = after;
+            record(Fields(body, op))?;
+        }
+        Ok(())
+    }
+
+    fn record(mut f: Fields<'_>) -> Result<(), String> {
+        match f.1 {
+            // Header: profile, library.
+            0x01 => {
+                f.prefixed32()?;
+                f.prefixed32()?;
+            }
+            // Schema: id, name, encoding, data.
+            0x03 => {
+                f.skip(2)?;
+                f.prefixed32()?;
+                f.prefixed32()?;
+                f.prefixed32()?;
+            }
+            // Channel: id, schema id, topic, message encoding, metadata.
+            0x04 => {
+                f.skip(4)?;
+                f.prefixed32()?;
+                f.prefixed32()?;
+                f.string_map()?;
+            }
+            // Chunk: times, uncompressed size and crc, compression, records.
+            0x06 => {
+                f.skip(28)?;
+                let compression = f.prefixed32()?.to_vec();
+                let n = f.u64()?;
+                let inner = f.take(n, "the chunk's records")?;
+                if compression.is_empty() {
+                    records(inner)?;
+                }
+            }
+            // Message index: channel id, (time, offset) pairs.
+            0x07 => {
+                f.skip(2)?;
+                f.prefixed32()?;
+            }
+            // Chunk index: times, offset, length, offsets map, index length, compression, sizes.
+            0x08 => {
+                f.skip(32)?;
+                f.prefixed32()?;
+                f.skip(8)?;
+                f.prefixed32()?;
+            }
+            // Attachment: times, name, media type, data.
+            0x09 => {
+                f.skip(16)?;
+                f.prefixed32()?;
+                f.prefixed32()?;
+                let n = f.u64()?;
+                f.take(n, "the attachment")?;
+            }
+            // Attachment index: offsets, times, size, name, media type.
+            0x0A => {
+                f.skip(40)?;
+                f.prefixed32()?;
+                f.prefixed32()?;
+            }
+            // Statistics: counts, times, channel message counts.
+            0x0B => {
+                f.skip(38)?;
+                f.prefixed32()?;
+            }
+            // Metadata: name, map.
+            0x0C => {
+                f.prefixed32()?;
+                f.string_map()?;
+            }
+            // Metadata index: offset, length, name.
+            0x0D => {
+                f.skip(16)?;
+                f.prefixed32()?;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
 }
