@@ -423,3 +423,20 @@ fn a_recording_with_a_huge_string_length_is_an_error_not_an_abort() {
         "{t}"
     );
 }
+
+/// Found by libFuzzer (`mcap_recording`): a file cut off inside a chunk whose next record
+/// declares 2^64 - 1 bytes made the `mcap` reader panic (an add overflow); now an error.
+#[test]
+fn a_recording_with_an_overflowing_chunk_record_is_an_error_not_a_panic() {
+    let fixture = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/mcap-chunk-record-overflow.mcap"
+    );
+    let out = hmmarl().arg("replay").arg(fixture).output().unwrap();
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    assert!(
+        t.contains("not an MCAP recording (record 0xff of 18446744073709551615 bytes in a chunk"),
+        "{t}"
+    );
+}

@@ -281,30 +281,93 @@ mod lengths {
         }
     }
 
-    /// Checks the records of a file (with its magic) or of a chunk (without).
+    /// Checks the records of a file (with its magic).
     pub fn check(bytes: &[u8]) -> Result<(), String> {
         let body = bytes.strip_prefix(MAGIC).ok_or("no MCAP magic")?;
-        records(body)
+        records(body, false)
     }
 
-    fn records(mut b: &[u8]) -> Result<(), String> {
-        while b.len() >= 9 && !b.starts_with(MAGIC) {
+    /// The records of the data section. A record running past the end is a file cut off by a
+    /// crash, which the reader reports, keeping what came before; but the reader parses a
+    /// chunk's records as they come, so the part of a cut-off chunk that is there is checked
+    /// too.
+    fn records(mut b: &[u8], in_chunk: bool) -> Result<(), String> {
+        while !b.is_empty() && !(!in_chunk && b.starts_with(MAGIC)) {
+            if b.len() < 9 {
+                return if in_chunk {
+                    Err(format!("{} stray bytes at the end of a chunk", b.len()))
+                } else {
+                    Ok(())
+                };
+            }
             let op = b[0];
             let len = u64::from_le_bytes(b[1..9].try_into().expect("8 bytes"));
             let rest = &b[9..];
-            // A record running past the end is a file cut off (a crash): the reader keeps what
-            // came before it.
-            let Some(n) = usize::try_from(len).ok().filter(|&n| n <= rest.len()) else {
-                return Ok(());
-            };
-            let (body, after) = rest.split_at(n);
-            b = after;
-            record(Fields(body, op))?;
+            match usize::try_from(len).ok().filter(|&n| n <= rest.len()) {
+                Some(n) => {
+                    let (body, after) = rest.split_at(n);
+                    b = after;
+                    record(Fields(body, op), false)?;
+                }
+                // Inside a chunk every record must end inside it (mcap 0.26 panics on one
+                // that does not, found by libFuzzer).
+                None if in_chunk => {
+                    return Err(format!(
+                        "record 0x{op:02x} of {len} bytes in a chunk of {} remaining",
+                        rest.len()
+                    ));
+                }
+                None => return record(Fields(rest, op), true),
+            }
         }
         Ok(())
     }
 
-    fn record(mut f: Fields<'_>) -> Result<(), String> {
+    /// The records of a chunk: `n` bytes declared, of which `present` are in the file (fewer
+    /// when the file was cut off inside the chunk).
+    fn chunk_records(present: &[u8], n: u64) -> Result<(), String> {
+        let mut b = present;
+        let mut left = n;
+        while !b.is_empty() {
+            if b.len() < 9 {
+                return if left > b.len() as u64 {
+                    Ok(())
+                } else {
+                    Err(format!("{} stray bytes at the end of a chunk", b.len()))
+                };
+            }
+            let op = b[0];
+            let len = u64::from_le_bytes(b[1..9].try_into().expect("8 bytes"));
+            if left < 9 {
+                return Err(format!(
+                    "a record header past the chunk's declared end ({left} bytes left)"
+                ));
+            }
+            let room = left - 9;
+            if len > room {
+                return Err(format!(
+                    "record 0x{op:02x} of {len} bytes in a chunk of {room} remaining"
+                ));
+            }
+            let rest = &b[9..];
+            let Some(body_len) = usize::try_from(len).ok().filter(|&l| l <= rest.len()) else {
+                // Cut off inside this record: the reader stops here.
+                return Ok(());
+            };
+            let (body, after) = rest.split_at(body_len);
+            record(Fields(body, op), false)?;
+            b = after;
+            left -= 9 + len;
+        }
+        Ok(())
+    }
+
+    /// One record's length prefixes; `cut_off`: the record's end is missing from the file (only
+    /// a chunk's present part is checked then).
+    fn record(mut f: Fields<'_>, cut_off: bool) -> Result<(), String> {
+        if cut_off && f.1 != 0x06 {
+            return Ok(());
+        }
         match f.1 {
             // Header: profile, library.
             0x01 => {
@@ -325,14 +388,28 @@ mod lengths {
                 f.prefixed32()?;
                 f.string_map()?;
             }
-            // Chunk: times, uncompressed size and crc, compression, records.
+            // Chunk: times, uncompressed size and crc, compression, records. A cut-off file may
+            // end inside the header: nothing of the chunk is read then.
             0x06 => {
-                f.skip(28)?;
-                let compression = f.prefixed32()?.to_vec();
-                let n = f.u64()?;
-                let inner = f.take(n, "the chunk's records")?;
-                if compression.is_empty() {
-                    records(inner)?;
+                let header = (|| -> Result<_, String> {
+                    f.skip(28)?;
+                    let compression = f.prefixed32()?.to_vec();
+                    Ok((compression, f.u64()?))
+                })();
+                let (compression, n) = match header {
+                    Ok(h) => h,
+                    Err(_) if cut_off => return Ok(()),
+                    Err(e) => return Err(e),
+                };
+                if cut_off {
+                    if compression.is_empty() {
+                        chunk_records(f.0, n)?;
+                    }
+                } else {
+                    let inner = f.take(n, "the chunk's records")?;
+                    if compression.is_empty() {
+                        chunk_records(inner, n)?;
+                    }
                 }
             }
             // Message index: channel id, (time, offset) pairs.
