@@ -439,4 +439,16 @@ fn a_recording_with_an_overflowing_chunk_record_is_an_error_not_a_panic() {
         t.contains("not an MCAP recording (record 0xff of 18446744073709551615 bytes in a chunk"),
         "{t}"
     );
+    // The same length on a record of the data section itself.
+    let fixture = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/mcap-record-length-overflow.mcap"
+    );
+    let out = hmmarl().arg("replay").arg(fixture).output().unwrap();
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{t}");
+    assert!(
+        t.contains("not an MCAP recording (record 0xff of 18446744073709551615 bytes)"),
+        "{t}"
+    );
 }

@@ -234,6 +234,8 @@ pub fn example_bytes() -> anyhow::Result<Vec<u8>> {
 /// lengths are checked; everything else is left to the reader. Unknown opcodes are skipped.
 mod lengths {
     const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+    /// The largest record a file cut off inside it may declare (1 GiB).
+    const MAX_RECORD: u64 = 1 << 30;
 
     /// Reads a record's fields in order; every failure is a field running past the record.
     struct Fields<'a>(&'a [u8], u8);
@@ -316,6 +318,11 @@ mod lengths {
                         "record 0x{op:02x} of {len} bytes in a chunk of {} remaining",
                         rest.len()
                     ));
+                }
+                // A cut-off record; but one declared larger than any recording writes (its
+                // chunks are one tick each) is corrupt: mcap 0.26 overflows on 2^64 - 1.
+                None if len > MAX_RECORD => {
+                    return Err(format!("record 0x{op:02x} of {len} bytes"));
                 }
                 None => return record(Fields(rest, op), true),
             }
