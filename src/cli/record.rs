@@ -286,22 +286,15 @@ mod lengths {
     /// Checks the records of a file (with its magic).
     pub fn check(bytes: &[u8]) -> Result<(), String> {
         let body = bytes.strip_prefix(MAGIC).ok_or("no MCAP magic")?;
-        records(body, false)
+        records(body)
     }
 
     /// The records of the data section. A record running past the end is a file cut off by a
     /// crash, which the reader reports, keeping what came before; but the reader parses a
     /// chunk's records as they come, so the part of a cut-off chunk that is there is checked
     /// too.
-    fn records(mut b: &[u8], in_chunk: bool) -> Result<(), String> {
-        while !b.is_empty() && !(!in_chunk && b.starts_with(MAGIC)) {
-            if b.len() < 9 {
-                return if in_chunk {
-                    Err(format!("{} stray bytes at the end of a chunk", b.len()))
-                } else {
-                    Ok(())
-                };
-            }
+    fn records(mut b: &[u8]) -> Result<(), String> {
+        while b.len() >= 9 && !b.starts_with(MAGIC) {
             let op = b[0];
             let len = u64::from_le_bytes(b[1..9].try_into().expect("8 bytes"));
             let rest = &b[9..];
@@ -311,14 +304,6 @@ mod lengths {
                     b = after;
                     record(Fields(body, op), false)?;
                 }
-                // Inside a chunk every record must end inside it (mcap 0.26 panics on one
-                // that does not, found by libFuzzer).
-                None if in_chunk => {
-                    return Err(format!(
-                        "record 0x{op:02x} of {len} bytes in a chunk of {} remaining",
-                        rest.len()
-                    ));
-                }
                 // A cut-off record; but one declared larger than any recording writes (its
                 // chunks are one tick each) is corrupt: mcap 0.26 overflows on 2^64 - 1.
                 None if len > MAX_RECORD => {
@@ -327,6 +312,7 @@ mod lengths {
                 None => return record(Fields(rest, op), true),
             }
         }
+        // Fewer than 9 bytes left: a file cut off inside a record header.
         Ok(())
     }
 
