@@ -410,6 +410,19 @@ impl SafetyFilter {
         if inside {
             return FilterOutcome::Passed(v);
         }
+        // Without the coupled gap row the problem separates: the closest point of the box is
+        // the per-axis clamp, and where that clamp keeps the gap it is the exact minimiser
+        // (the gap row is inactive). Only a binding gap needs the solver, whose interior-point
+        // iterate is accurate to its tolerance only (a property test found a box-only case
+        // where the polish failed and the iterate was 0.01 mm/s off).
+        let clamped: [f64; ACTION_DIM] = std::array::from_fn(|i| v[i].max(t.lo[i]).min(t.hi[i]));
+        if clamped[0] - clamped[2] <= t.gap_bound {
+            return FilterOutcome::Limited {
+                speeds: clamped,
+                binding: active_families(&clamped, &t),
+                exact: true,
+            };
+        }
         for i in 0..ACTION_DIM {
             self.q[i] = -2.0 * v[i];
             self.b[i] = t.hi[i];
