@@ -431,9 +431,10 @@ mod lengths {
                 f.prefixed32()?;
                 f.prefixed32()?;
             }
-            // Statistics: counts, times, channel message counts.
+            // Statistics: message count u64, schema count u16, channel, attachment, metadata
+            // and chunk counts u32, start and end times u64; channel message counts.
             0x0B => {
-                f.skip(38)?;
+                f.skip(42)?;
                 f.prefixed32()?;
             }
             // Metadata: name, map.
