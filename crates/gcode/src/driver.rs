@@ -1,22 +1,11 @@
-//! The serial driver: a background I/O thread speaks the line protocol; the caller's control
-//! tick only plans moves and hands lines over, never waiting on a reply.
+//! The serial driver: the caller's control tick only plans moves and hands lines over, never
+//! waiting on a reply; a background I/O thread runs the line protocol.
 //!
-//! # Link protocol (host side)
-//! * Every queued command gets the next line number and is kept in a sent-lines store until the
-//!   firmware has certainly received it. At most `window_lines` lines are in flight (sent,
-//!   no `ok` yet).
-//! * `ok` frees the oldest in-flight slot and confirms its line (a lost `ok` only delays
-//!   confirmation: the next `ok` confirms the older line, which is true since lines are accepted
-//!   in order). The `ok` that follows a `Resend:` belongs to the rejected line and confirms nothing.
-//! * `Resend: r` confirms every line below `r` and rewinds: lines `r..` are sent again from the
-//!   store. Lines that were in flight behind the rejected one are rejected in turn with the same
-//!   `r`; those stale requests are ignored (up to the number of such lines) so one error causes
-//!   one replay. Exactly-once execution rests on the firmware: it accepts only line last+1.
-//! * When nothing at all arrives for `ack_timeout` while lines are outstanding, the host assumes
-//!   lost lines or acknowledgements and re-sends from the oldest unconfirmed line (the firmware
-//!   rejects what it already has and says where it stands).
-//! * When nothing at all arrives for `link_timeout` while lines are outstanding, or the transport
-//!   reports end of file or an error, the link is lost.
+//! The protocol itself (numbering, the window, resends, timeouts, the safe state) is the pure
+//! state machine [`HostLink`]; this module is its edge: the thread, the transport and the
+//! clock. The thread loops: take the caller's requests, [`HostLink::poll`] with the time, write
+//! what the machine wants written, read (the transport bounds the wait), feed the bytes in,
+//! write again, and publish the machine's status and the firmware's lines for the caller.
 //!
 //! # Safe state
 //! On `stop()`, on drop, on any link error and on a lost link the driver sends `M410` (quick stop,
@@ -26,16 +15,17 @@
 //! so the devices are held in place. `estop()` sends `M112`, which kills the firmware (Marlin then
 //! disables the steppers; a reset is needed).
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::VecDeque;
 use std::io::ErrorKind;
 use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+pub use crate::link::{HostLink, LinkEvent, LinkStats, LinkStatus};
 use crate::model::{Axis, DialectKind, RobotModel};
 use crate::motion::{MotionError, MotionPlanner, PlannedMove, StepCommand};
-use crate::protocol::{Dialect, FirmwareInfo, PositionReport, Reply};
+use crate::protocol::{Dialect, FirmwareInfo, PositionReport};
 use crate::transport::Transport;
 
 /// Timing and flow-control settings of the driver.
@@ -196,80 +186,6 @@ impl PartialEq for LinkLoss {
     }
 }
 
-/// Counters of the link, for monitoring and tests.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct LinkStats {
-    /// Numbered lines written (including replays).
-    pub lines_written: u64,
-    /// Lines replayed after `Resend`.
-    pub lines_replayed: u64,
-    /// `Resend` requests acted on.
-    pub resends: u64,
-    /// `Resend` requests ignored as stale.
-    pub stale_resends: u64,
-    /// Re-sends after `ack_timeout`.
-    pub ack_timeouts: u64,
-    /// `ok`s received.
-    pub oks: u64,
-    /// Busy keep-alives received.
-    pub busy: u64,
-    /// Firmware lines that failed to parse.
-    pub parse_errors: u64,
-    /// The last few `Error:`/unparseable lines.
-    pub recent_errors: Vec<String>,
-    /// Quick stops sent.
-    pub quick_stops: u64,
-}
-
-/// A snapshot of the link.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct LinkStatus {
-    /// The failure, once the link failed (then it stays failed).
-    pub failure: Option<DriverError>,
-    /// Highest line number known received by the firmware (None before M110 is acknowledged).
-    pub confirmed_line: Option<u32>,
-    /// Next line number to assign.
-    pub next_line: u32,
-    /// Lines handed to the I/O thread by the caller (total).
-    pub requested_lines: u64,
-    /// Lines the I/O thread has numbered and stored (total).
-    pub received_lines: u64,
-    /// Stored lines not transmitted yet (including replays).
-    pub untransmitted: usize,
-    /// Transmissions awaiting an `ok`.
-    pub in_flight: usize,
-    /// M114 reports received.
-    pub position_reports: u64,
-    /// The latest one.
-    pub last_position: Option<PositionReport>,
-    /// The M115 info.
-    pub firmware_info: Option<FirmwareInfo>,
-    /// M115 capabilities.
-    pub capabilities: Vec<(String, bool)>,
-    /// Counters.
-    pub stats: LinkStats,
-    /// Bytes received from the firmware (total): tells a silent board from one that answers
-    /// with something the handshake does not accept.
-    pub bytes_received: u64,
-    /// Whether the I/O thread has exited.
-    pub finished: bool,
-}
-
-impl LinkStatus {
-    /// Lines the caller queued that the firmware has not certainly received.
-    pub fn unsent(&self) -> usize {
-        (self.requested_lines - self.received_lines) as usize + self.untransmitted
-    }
-
-    /// Everything queued has been received and acknowledged.
-    pub fn idle(&self) -> bool {
-        self.requested_lines == self.received_lines
-            && self.untransmitted == 0
-            && self.in_flight == 0
-            && self.confirmed_line.map_or(-1, i64::from) + 1 >= i64::from(self.next_line)
-    }
-}
-
 enum Request {
     Lines(Vec<String>),
     ResetLineNumbers,
@@ -322,7 +238,8 @@ impl Reconciled {
     }
 }
 
-/// The driver. Generic transports are boxed into the I/O thread.
+/// The driver: a motion planner on the caller's side, the transport and a [`HostLink`] on the I/O
+/// thread.
 pub struct Driver {
     tx: Sender<Request>,
     shared: Arc<Shared>,
@@ -367,10 +284,7 @@ impl Driver {
             let cfg = cfg.clone();
             std::thread::Builder::new()
                 .name("gcode-io".into())
-                .spawn(move || {
-                    let mut io = IoThread::new(Box::new(transport), dialect, cfg, shared);
-                    io.run(rx);
-                })
+                .spawn(move || run_io(transport, dialect, &cfg, &shared, &rx))
                 .map_err(|e| DriverError::Disconnected(LinkLoss::Spawn(Arc::new(e))))?
         };
         let mut d = Driver {
@@ -645,440 +559,97 @@ impl Drop for Driver {
     }
 }
 
-struct IoThread {
-    port: Box<dyn Transport>,
+/// The I/O thread: the edge around [`HostLink`]. It alone reads the clock (as the time since it
+/// started) and touches the transport.
+fn run_io<T: Transport>(
+    mut port: T,
     dialect: Box<dyn Dialect>,
-    cfg: DriverConfig,
-    shared: Arc<Shared>,
-    store: BTreeMap<u32, String>,
-    /// Next line number to assign.
-    next_line: u32,
-    /// Next line to transmit (`< next_line` while replaying).
-    send_cursor: u32,
-    /// Highest line certainly received, -1 before the M110 line is.
-    confirmed: i64,
-    /// Highest line number ever transmitted since the last M110, -1 before any.
-    max_transmitted: i64,
-    /// In-flight transmissions: `Some(line)` numbered, `None` unnumbered (M410).
-    in_flight: VecDeque<Option<u32>>,
-    rejection_oks: u32,
-    rewind_target: Option<u32>,
-    stale_budget: u32,
-    last_rx: Instant,
-    last_probe: Instant,
-    rx_line: Vec<u8>,
-    bytes_received: u64,
-    received_lines: u64,
-    stats: LinkStats,
-    position_reports: u64,
-    last_position: Option<PositionReport>,
-    firmware_info: Option<FirmwareInfo>,
-    capabilities: Vec<(String, bool)>,
-    handshake_done: bool,
-    failure: Option<DriverError>,
-    second_stop_pending: bool,
-    shutdown: bool,
+    cfg: &DriverConfig,
+    shared: &Shared,
+    rx: &Receiver<Request>,
+) {
+    let origin = Instant::now();
+    let now = || origin.elapsed();
+    let mut link = HostLink::new(dialect, cfg, now());
+    let mut buf = [0u8; 512];
+    loop {
+        // 1. Requests from the caller.
+        let mut shutdown = false;
+        loop {
+            match rx.try_recv() {
+                Ok(Request::Lines(lines)) => link.queue_lines(lines, now()),
+                Ok(Request::ResetLineNumbers) => link.reset_line_numbers(now()),
+                Ok(Request::QuickStop) => link.quick_stop(now()),
+                Ok(Request::EmergencyStop) => link.emergency_stop(),
+                Ok(Request::Shutdown) | Err(TryRecvError::Disconnected) => {
+                    shutdown = true;
+                    break;
+                }
+                Err(TryRecvError::Empty) => break,
+            }
+        }
+        if shutdown {
+            // What the last requests asked for (the quick stop of a drop) still goes out.
+            write_out(&mut port, &mut link);
+            break;
+        }
+        // 2. Timers and transmission.
+        link.poll(now());
+        write_out(&mut port, &mut link);
+        // 3. Receive (bounded by the transport's read timeout).
+        match port.read(&mut buf) {
+            Ok(0) => link.transport_lost(LinkLoss::EndOfFile),
+            Ok(n) => link.receive(&buf[..n], now()),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
+                ) => {}
+            Err(e) => link.transport_lost(LinkLoss::Read(Arc::new(e))),
+        }
+        // A reply may free the window at once; a failure writes the safe state.
+        link.poll(now());
+        write_out(&mut port, &mut link);
+        publish(shared, &mut link, false);
+    }
+    publish(shared, &mut link, true);
 }
 
-/// Lines kept in the store below the confirmed one, in case confirmation ran ahead (an `ok`
-/// miscounted because a `Resend` line was garbled).
-const STORE_MARGIN: u32 = 64;
-
-impl IoThread {
-    fn new(
-        port: Box<dyn Transport>,
-        dialect: Box<dyn Dialect>,
-        cfg: DriverConfig,
-        shared: Arc<Shared>,
-    ) -> IoThread {
-        IoThread {
-            port,
-            dialect,
-            cfg,
-            shared,
-            store: BTreeMap::new(),
-            next_line: 0,
-            send_cursor: 0,
-            confirmed: -1,
-            max_transmitted: -1,
-            in_flight: VecDeque::new(),
-            rejection_oks: 0,
-            rewind_target: None,
-            stale_budget: 0,
-            last_rx: Instant::now(),
-            last_probe: Instant::now(),
-            rx_line: Vec::new(),
-            bytes_received: 0,
-            received_lines: 0,
-            stats: LinkStats::default(),
-            position_reports: 0,
-            last_position: None,
-            firmware_info: None,
-            capabilities: Vec::new(),
-            handshake_done: false,
-            failure: None,
-            second_stop_pending: false,
-            shutdown: false,
+/// Writes what the link wants written; a failed write fails the link (whose safe-state bytes
+/// are then tried once more, best effort, on the next call).
+fn write_out<T: Transport>(port: &mut T, link: &mut HostLink) {
+    if !link.has_output() {
+        return;
+    }
+    let bytes = link.take_output();
+    if let Err(e) = port.write_all(&bytes).and_then(|_| port.flush()) {
+        let already_failed = link.failure().is_some();
+        link.write_failed(e);
+        if !already_failed {
+            let bytes = link.take_output();
+            let _ = port.write_all(&bytes).and_then(|_| port.flush());
         }
     }
+}
 
-    fn publish(&self, finished: bool) {
-        let mut s = self.shared.lock();
-        s.failure = self.failure.clone();
-        s.confirmed_line = u32::try_from(self.confirmed).ok();
-        s.next_line = self.next_line;
-        s.received_lines = self.received_lines;
-        s.bytes_received = self.bytes_received;
-        s.untransmitted = self.next_line.saturating_sub(self.send_cursor) as usize;
-        s.in_flight = self.in_flight.len();
-        s.position_reports = self.position_reports;
-        if s.last_position != self.last_position {
-            s.last_position = self.last_position.clone();
-        }
-        if s.firmware_info != self.firmware_info {
-            s.firmware_info = self.firmware_info.clone();
-        }
-        if s.capabilities.len() != self.capabilities.len() {
-            s.capabilities = self.capabilities.clone();
-        }
-        s.stats = self.stats.clone();
-        s.finished = finished;
-        drop(s);
-        self.shared.changed.notify_all();
-    }
-
-    fn run(&mut self, rx: Receiver<Request>) {
-        let mut buf = [0u8; 512];
-        loop {
-            // 1. Requests from the caller.
-            loop {
-                match rx.try_recv() {
-                    Ok(req) => self.handle_request(req),
-                    Err(TryRecvError::Empty) => break,
-                    Err(TryRecvError::Disconnected) => {
-                        self.shutdown = true;
-                        break;
-                    }
+/// Hands the link's status and the firmware's lines to the caller's side.
+fn publish(shared: &Shared, link: &mut HostLink, finished: bool) {
+    let events = link.take_events();
+    if !events.is_empty() {
+        let mut log = shared.replies.lock().unwrap_or_else(|e| e.into_inner());
+        for event in events {
+            if let LinkEvent::Line(line) = event {
+                if log.lines.len() == REPLY_LOG_LINES {
+                    log.lines.pop_front();
+                    log.dropped += 1;
                 }
-            }
-            if self.shutdown {
-                break;
-            }
-            // 2. Transmit while the window allows.
-            if self.failure.is_none() {
-                self.transmit();
-            }
-            // 3. Receive (bounded by the transport's read timeout).
-            match self.port.read(&mut buf) {
-                Ok(0) => self.fail(DriverError::Disconnected(LinkLoss::EndOfFile)),
-                Ok(n) => {
-                    self.last_rx = Instant::now();
-                    self.bytes_received += n as u64;
-                    for &b in &buf[..n] {
-                        if b == b'\n' {
-                            let line = String::from_utf8_lossy(&self.rx_line).to_string();
-                            self.rx_line.clear();
-                            self.handle_line(&line);
-                        } else if self.rx_line.len() < 1024 {
-                            self.rx_line.push(b);
-                        }
-                    }
-                }
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
-                    ) => {}
-                Err(e) => self.fail(DriverError::Disconnected(LinkLoss::Read(Arc::new(e)))),
-            }
-            // 4. Timers.
-            if self.failure.is_none() {
-                self.check_timers();
-            }
-            if self.second_stop_pending && self.in_flight.is_empty() && self.failure.is_none() {
-                self.second_stop_pending = false;
-                self.write_urgent();
-            }
-            self.publish(false);
-        }
-        self.publish(true);
-    }
-
-    fn outstanding(&self) -> bool {
-        !self.in_flight.is_empty() || self.send_cursor < self.next_line
-    }
-
-    /// Starts the silence clock when work begins after an idle period.
-    fn begin_work(&mut self) {
-        if !self.outstanding() {
-            self.last_rx = Instant::now();
-            self.last_probe = Instant::now();
-        }
-    }
-
-    fn handle_request(&mut self, req: Request) {
-        match req {
-            Request::Lines(lines) => {
-                self.received_lines += lines.len() as u64;
-                if self.failure.is_some() {
-                    return;
-                }
-                self.begin_work();
-                for l in lines {
-                    self.store.insert(self.next_line, l);
-                    self.next_line += 1;
-                }
-            }
-            Request::ResetLineNumbers => {
-                self.begin_work();
-                self.store.clear();
-                self.in_flight.clear();
-                self.rejection_oks = 0;
-                self.rewind_target = None;
-                self.stale_budget = 0;
-                self.store.insert(0, "M110 N0".into());
-                self.next_line = 1;
-                self.send_cursor = 0;
-                self.confirmed = -1;
-                self.max_transmitted = -1;
-            }
-            Request::QuickStop => self.safe_state(),
-            Request::EmergencyStop => {
-                let bytes = self.dialect.emergency_stop();
-                self.write(bytes.as_bytes());
-                self.drop_untransmitted();
-                if self.failure.is_none() {
-                    self.failure = Some(DriverError::EmergencyStopped);
-                }
-            }
-            Request::Shutdown => self.shutdown = true,
-        }
-    }
-
-    /// Forgets stored lines that were never transmitted (their numbers are reused). Lines that
-    /// were transmitted at least once are kept even when a rewind is pending: the firmware may
-    /// have accepted them, so their numbers must never carry another command.
-    fn drop_untransmitted(&mut self) {
-        let keep_until = self
-            .max_transmitted
-            .max(self.confirmed)
-            .min(i64::from(self.next_line) - 1);
-        self.store.retain(|&n, _| i64::from(n) <= keep_until);
-        self.next_line = u32::try_from(keep_until + 1).unwrap_or(0);
-        self.send_cursor = self.send_cursor.min(self.next_line);
-    }
-
-    fn safe_state(&mut self) {
-        self.begin_work();
-        self.drop_untransmitted();
-        self.write_urgent();
-        self.stats.quick_stops += 1;
-        // Lines already in flight may hold moves the firmware queued: stop again after them.
-        self.second_stop_pending = true;
-    }
-
-    fn write_urgent(&mut self) {
-        let bytes = self.dialect.quick_stop();
-        if self.write(bytes.as_bytes()) {
-            // Marlin also queues the line and acknowledges it in order.
-            self.in_flight.push_back(None);
-        }
-    }
-
-    fn write(&mut self, bytes: &[u8]) -> bool {
-        match self.port.write_all(bytes).and_then(|_| self.port.flush()) {
-            Ok(()) => true,
-            Err(e) => {
-                self.fail(DriverError::Disconnected(LinkLoss::Write(Arc::new(e))));
-                false
+                log.lines.push_back(line);
             }
         }
     }
-
-    fn fail(&mut self, err: DriverError) {
-        if self.failure.is_some() {
-            return;
-        }
-        self.failure = Some(err);
-        // Safe state, best effort (the link may be gone).
-        let _ = self
-            .port
-            .write_all(self.dialect.quick_stop().as_bytes())
-            .and_then(|_| self.port.flush());
-        self.stats.quick_stops += 1;
-        self.drop_untransmitted();
-    }
-
-    fn transmit(&mut self) {
-        while self.in_flight.len() < self.cfg.window_lines.max(1)
-            && self.send_cursor < self.next_line
-        {
-            let n = self.send_cursor;
-            let Some(cmd) = self.store.get(&n).cloned() else {
-                self.fail(DriverError::ResendUnavailable {
-                    requested: n,
-                    oldest: self.store.keys().next().copied(),
-                    next: self.next_line,
-                });
-                return;
-            };
-            let frame = self.dialect.frame(n, &cmd);
-            if !self.write(frame.as_bytes()) {
-                return;
-            }
-            self.in_flight.push_back(Some(n));
-            self.max_transmitted = self.max_transmitted.max(i64::from(n));
-            self.stats.lines_written += 1;
-            self.send_cursor += 1;
-        }
-    }
-
-    fn check_timers(&mut self) {
-        if !self.outstanding() {
-            return;
-        }
-        let silent = self.last_rx.elapsed();
-        if silent >= self.cfg.link_timeout {
-            self.fail(DriverError::LinkTimeout {
-                silent_ms: silent.as_millis() as u64,
-                timeout_ms: self.cfg.link_timeout.as_millis() as u64,
-            });
-            return;
-        }
-        if silent >= self.cfg.ack_timeout && self.last_probe.elapsed() >= self.cfg.ack_timeout {
-            // Lost lines or lost oks: re-send from the oldest unconfirmed line; the firmware
-            // rejects duplicates and its Resend tells where it stands.
-            self.last_probe = Instant::now();
-            self.stats.ack_timeouts += 1;
-            self.in_flight.clear();
-            self.rejection_oks = 0;
-            self.rewind_target = None;
-            self.stale_budget = 0;
-            self.send_cursor = u32::try_from(self.confirmed + 1).unwrap_or(0);
-        }
-    }
-
-    fn confirm_through(&mut self, line: u32) {
-        if i64::from(line) > self.confirmed && line < self.next_line {
-            self.confirmed = i64::from(line);
-        }
-        let keep_from = self.confirmed - i64::from(STORE_MARGIN);
-        while let Some((&n, _)) = self.store.first_key_value() {
-            if i64::from(n) < keep_from {
-                self.store.pop_first();
-            } else {
-                break;
-            }
-        }
-        if i64::from(self.send_cursor) <= self.confirmed {
-            self.send_cursor = u32::try_from(self.confirmed + 1).unwrap_or(0);
-        }
-    }
-
-    fn handle_line(&mut self, raw: &str) {
-        {
-            let mut log = self
-                .shared
-                .replies
-                .lock()
-                .unwrap_or_else(|e| e.into_inner());
-            if log.lines.len() == REPLY_LOG_LINES {
-                log.lines.pop_front();
-                log.dropped += 1;
-            }
-            log.lines.push_back(raw.trim_end_matches('\r').to_owned());
-        }
-        let reply = match self.dialect.parse_reply(raw) {
-            Ok(r) => r,
-            Err(e) => {
-                self.stats.parse_errors += 1;
-                self.note_error(e.to_string());
-                return;
-            }
-        };
-        match reply {
-            Reply::Ok(info) => {
-                self.stats.oks += 1;
-                if self.rejection_oks > 0 {
-                    self.rejection_oks -= 1;
-                } else if let Some(Some(n)) = self.in_flight.pop_front() {
-                    if n == 0 {
-                        self.handshake_done = true;
-                    }
-                    self.confirm_through(n);
-                }
-                if let Some(n) = info.last_line {
-                    self.confirm_through(n);
-                }
-            }
-            Reply::Resend(r) => self.handle_resend(r),
-            Reply::Busy(_) => self.stats.busy += 1,
-            Reply::Error(msg) => {
-                let fatal = msg.contains("halted") || msg.contains("kill") || msg.contains("STOP");
-                self.note_error(format!("Error:{msg}"));
-                if fatal {
-                    self.fail(DriverError::FirmwareHalted(msg));
-                }
-            }
-            Reply::Position(p) => {
-                self.position_reports += 1;
-                self.last_position = Some(p);
-            }
-            Reply::FirmwareInfo(i) => self.firmware_info = Some(i),
-            Reply::Capability(name, on) => self.capabilities.push((name, on)),
-            Reply::Start => {
-                if self.handshake_done {
-                    self.fail(DriverError::FirmwareRestarted);
-                }
-            }
-            Reply::Echo(_) | Reply::Other(_) => {}
-        }
-    }
-
-    fn note_error(&mut self, e: String) {
-        if self.stats.recent_errors.len() >= 16 {
-            self.stats.recent_errors.remove(0);
-        }
-        self.stats.recent_errors.push(e);
-    }
-
-    fn handle_resend(&mut self, r: u32) {
-        // The ok that follows belongs to the rejected line.
-        self.rejection_oks += 1;
-        if r > self.next_line {
-            self.fail(DriverError::ResendUnavailable {
-                requested: r,
-                oldest: self.store.keys().next().copied(),
-                next: self.next_line,
-            });
-            return;
-        }
-        if r > 0 {
-            self.confirm_through(r - 1);
-        }
-        if self.rewind_target == Some(r) && self.stale_budget > 0 {
-            self.stale_budget -= 1;
-            self.stats.stale_resends += 1;
-            return;
-        }
-        if r < self.next_line && !self.store.contains_key(&r) {
-            self.fail(DriverError::ResendUnavailable {
-                requested: r,
-                oldest: self.store.keys().next().copied(),
-                next: self.next_line,
-            });
-            return;
-        }
-        self.stats.resends += 1;
-        // Transmissions of lines >= r are void (rejected, or flushed by the firmware).
-        let before = self.in_flight.len();
-        self.in_flight.retain(|t| t.is_none_or(|n| n < r));
-        let voided = (before - self.in_flight.len()) as u32;
-        self.stale_budget = voided.saturating_sub(1);
-        self.rewind_target = Some(r);
-        if self.send_cursor > r {
-            self.stats.lines_replayed += u64::from(self.send_cursor - r);
-        }
-        self.send_cursor = r;
-    }
+    let mut s = shared.lock();
+    link.update_status(&mut s);
+    s.finished = finished;
+    drop(s);
+    shared.changed.notify_all();
 }
