@@ -4,11 +4,24 @@
 //! Layout: 8-byte little-endian header length `n`, `n` bytes of UTF-8 JSON, then the data section.
 //! The JSON maps tensor names to `{"dtype", "shape", "data_offsets": [begin, end]}` (offsets
 //! relative to the data section) and may hold `"__metadata__"`: a map of strings to strings.
-//! Parsed by hand (not with the `safetensors` crate) so that each failure maps to its own
-//! [`WeightsError`] variant and no input can panic.
+//!
+//! The dtypes (names and bit sizes) are the `safetensors` crate's [`Dtype`], and serde reads each
+//! entry's fields. The framing and the byte-range checks stay here rather than in
+//! `SafeTensors::deserialize` for their error detail, measured on the cases of
+//! `tests/malformed.rs` (2026-12-20, safetensors 0.8.0): the crate accepts an entry with an
+//! unknown field and a header without `__metadata__`; for a tensor whose offsets do not match its
+//! shape it names no tensor (`TensorInvalidInfo`); a file cut short and one with trailing bytes
+//! both give `MetadataIncompleteBuffer` with no tensor and no byte counts; a gap and an overlap
+//! both give `InvalidOffset(name)`; an entry error is a JSON column without the tensor's name.
+//! Here each of these is its own [`WeightsError`] variant naming the tensor and the bytes. Both
+//! parsers borrow the tensor bytes from the input (no copy either way), so speed is no reason.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
+
+use safetensors::Dtype;
+use serde::Deserialize;
+use serde::de::DeserializeOwned;
 
 use crate::error::{HeaderJsonProblem, WeightsError};
 
@@ -18,8 +31,8 @@ const MAX_HEADER_BYTES: u64 = 100_000_000;
 /// One tensor of a parsed container, borrowing its bytes from the input buffer.
 #[derive(Debug, Clone)]
 pub(crate) struct RawTensor<'a> {
-    /// Dtype name as written in the header (`F32`, `F16`, ...).
-    pub dtype: String,
+    /// Dtype as written in the header (`F32`, `F16`, ...).
+    pub dtype: Dtype,
     /// Shape (empty for a scalar).
     pub shape: Vec<usize>,
     /// The tensor's bytes (little-endian, row-major).
@@ -35,15 +48,24 @@ pub(crate) struct Container<'a> {
     pub tensors: BTreeMap<String, RawTensor<'a>>,
 }
 
-/// Size in bytes of one element of a safetensors dtype, `None` for names the format lacks.
-fn dtype_size(dtype: &str) -> Option<u64> {
-    Some(match dtype {
-        "BOOL" | "U8" | "I8" | "F8_E5M2" | "F8_E4M3" => 1,
-        "I16" | "U16" | "F16" | "BF16" => 2,
-        "I32" | "U32" | "F32" => 4,
-        "I64" | "U64" | "F64" => 8,
-        _ => return None,
-    })
+/// A tensor's header entry. The fields stay JSON values here and are read one by one
+/// ([`field`]) so that an error names the field as well as the tensor; serde reports missing and
+/// unknown fields.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Entry {
+    dtype: serde_json::Value,
+    shape: serde_json::Value,
+    data_offsets: serde_json::Value,
+}
+
+/// Reads one field of a tensor entry; the error names the tensor, the field and what serde found.
+fn field<T: DeserializeOwned>(
+    tensor: &str,
+    name: &str,
+    value: serde_json::Value,
+) -> Result<T, WeightsError> {
+    serde_json::from_value(value).map_err(|err| entry_error(tensor, format!("`{name}`: {err}")))
 }
 
 fn entry_error(tensor: &str, problem: impl Into<String>) -> WeightsError {
@@ -96,93 +118,41 @@ pub(crate) fn parse(bytes: &[u8]) -> Result<Container<'_>, WeightsError> {
     };
 
     let mut metadata = None;
-    // (begin, end, name) for the coverage check.
-    let mut ranges: Vec<(u64, u64, &str)> = Vec::with_capacity(entries.len());
-    let mut shapes: BTreeMap<&str, (String, Vec<usize>)> = BTreeMap::new();
+    // (begin, end, name, dtype, shape); sorted by range for the coverage check.
+    let mut ranges: Vec<(u64, u64, &str, Dtype, Vec<usize>)> = Vec::with_capacity(entries.len());
     for (name, entry) in &entries {
         if name == "__metadata__" {
             metadata = Some(parse_metadata(entry)?);
             continue;
         }
-        let serde_json::Value::Object(fields) = entry else {
+        if !entry.is_object() {
             return Err(entry_error(
                 name,
                 format!("it is {}, expected an object", json_kind(entry)),
             ));
-        };
-        for key in fields.keys() {
-            if !matches!(key.as_str(), "dtype" | "shape" | "data_offsets") {
-                return Err(entry_error(name, format!("unknown field `{key}`")));
-            }
         }
-        let dtype = match fields.get("dtype") {
-            Some(serde_json::Value::String(dtype)) => dtype.clone(),
-            Some(other) => {
-                return Err(entry_error(
-                    name,
-                    format!("`dtype` is {}, expected a string", json_kind(other)),
-                ));
-            }
-            None => return Err(entry_error(name, "field `dtype` is missing")),
-        };
-        let Some(element_size) = dtype_size(&dtype) else {
-            return Err(entry_error(
-                name,
-                format!("`{dtype}` is not a safetensors dtype"),
-            ));
-        };
-        let shape = match fields.get("shape") {
-            Some(serde_json::Value::Array(dims)) => dims
-                .iter()
-                .map(|dim| {
-                    dim.as_u64()
-                        .and_then(|dim| usize::try_from(dim).ok())
-                        .ok_or_else(|| {
-                            entry_error(name, format!("shape entry {dim} is not a size"))
-                        })
-                })
-                .collect::<Result<Vec<usize>, _>>()?,
-            Some(other) => {
-                return Err(entry_error(
-                    name,
-                    format!("`shape` is {}, expected an array", json_kind(other)),
-                ));
-            }
-            None => return Err(entry_error(name, "field `shape` is missing")),
-        };
-        let (begin, end) = match fields.get("data_offsets") {
-            Some(serde_json::Value::Array(offsets)) => match offsets.as_slice() {
-                [begin, end] => match (begin.as_u64(), end.as_u64()) {
-                    (Some(begin), Some(end)) => (begin, end),
-                    _ => {
-                        return Err(entry_error(
-                            name,
-                            "`data_offsets` must hold two non-negative integers",
-                        ));
-                    }
-                },
-                _ => {
-                    return Err(entry_error(
-                        name,
-                        format!("`data_offsets` has {} entries, expected 2", offsets.len()),
-                    ));
-                }
-            },
-            Some(other) => {
-                return Err(entry_error(
-                    name,
-                    format!("`data_offsets` is {}, expected an array", json_kind(other)),
-                ));
-            }
-            None => return Err(entry_error(name, "field `data_offsets` is missing")),
-        };
-        let needed = shape
-            .iter()
-            .try_fold(element_size, |acc, &dim| acc.checked_mul(dim as u64));
+        let Entry {
+            dtype,
+            shape,
+            data_offsets,
+        } = Entry::deserialize(entry).map_err(|err| entry_error(name, err.to_string()))?;
+        let dtype: Dtype = field(name, "dtype", dtype)?;
+        let shape: Vec<usize> = field(name, "shape", shape)?;
+        let (begin, end): (u64, u64) = field(name, "data_offsets", data_offsets)?;
+        let bits = shape.iter().try_fold(dtype.bitsize() as u64, |acc, &dim| {
+            acc.checked_mul(dim as u64)
+        });
         let data_len = data.len();
-        let Some(needed) = needed else {
+        let Some(bits) = bits else {
             return Err(entry_error(name, "the shape's byte size overflows"));
         };
+        if bits % 8 != 0 {
+            return Err(entry_error(
+                name,
+                format!("{shape:?} elements of {dtype} do not fill whole bytes"),
+            ));
+        }
+        let needed = bits / 8;
         if begin > end || end - begin != needed {
             return Err(WeightsError::DataOffsets {
                 tensor: name.clone(),
@@ -192,8 +162,7 @@ pub(crate) fn parse(bytes: &[u8]) -> Result<Container<'_>, WeightsError> {
                 data_len,
             });
         }
-        ranges.push((begin, end, name));
-        shapes.insert(name, (dtype, shape));
+        ranges.push((begin, end, name, dtype, shape));
     }
     let Some(metadata) = metadata else {
         return Err(WeightsError::MetadataNotStringMap {
@@ -202,10 +171,10 @@ pub(crate) fn parse(bytes: &[u8]) -> Result<Container<'_>, WeightsError> {
     };
 
     // Byte ranges: in bounds, non-overlapping and covering the whole data section.
-    ranges.sort_unstable();
+    ranges.sort_unstable_by(|a, b| (a.0, a.1, a.2).cmp(&(b.0, b.1, b.2)));
     let mut covered_to = 0u64;
     let mut previous: Option<&str> = None;
-    for &(begin, end, name) in &ranges {
+    for &(begin, end, name, ..) in &ranges {
         if begin < covered_to {
             return Err(WeightsError::OverlappingTensors {
                 first: previous.unwrap_or_default().to_owned(),
@@ -239,8 +208,7 @@ pub(crate) fn parse(bytes: &[u8]) -> Result<Container<'_>, WeightsError> {
     }
 
     let mut tensors = BTreeMap::new();
-    for (begin, end, name) in ranges {
-        let (dtype, shape) = shapes.remove(name).unwrap_or_default();
+    for (begin, end, name, dtype, shape) in ranges {
         // In bounds: checked above, and end <= data.len() <= usize::MAX.
         let bytes = &data[begin as usize..end as usize];
         tensors.insert(

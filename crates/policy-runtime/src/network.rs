@@ -325,10 +325,10 @@ fn take(
         .ok_or_else(|| WeightsError::MissingTensor {
             tensor: name.to_owned(),
         })?;
-    if tensor.dtype != "F32" {
+    if tensor.dtype != safetensors::Dtype::F32 {
         return Err(WeightsError::WrongDtype {
             tensor: name.to_owned(),
-            dtype: tensor.dtype,
+            dtype: tensor.dtype.to_string(),
         });
     }
     if tensor.shape != shape {

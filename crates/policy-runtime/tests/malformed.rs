@@ -117,31 +117,31 @@ fn malformed_tensor_entries() {
         (r#""t": 3"#, "expected an object"),
         (
             r#""t": {"shape": [1], "data_offsets": [0, 4]}"#,
-            "`dtype` is missing",
+            "missing field `dtype`",
         ),
         (
             r#""t": {"dtype": "F32", "data_offsets": [0, 4]}"#,
-            "`shape` is missing",
+            "missing field `shape`",
         ),
         (
             r#""t": {"dtype": "F32", "shape": [1]}"#,
-            "`data_offsets` is missing",
+            "missing field `data_offsets`",
         ),
         (
             r#""t": {"dtype": "Q7", "shape": [1], "data_offsets": [0, 4]}"#,
-            "not a safetensors dtype",
+            "`dtype`: unknown variant `Q7`, expected one of `BOOL`",
         ),
         (
             r#""t": {"dtype": "F32", "shape": [-1], "data_offsets": [0, 4]}"#,
-            "not a size",
+            "`shape`: invalid value: integer `-1`, expected usize",
         ),
         (
             r#""t": {"dtype": "F32", "shape": [1], "data_offsets": [0]}"#,
-            "expected 2",
+            "`data_offsets`: invalid length 1, expected a tuple of size 2",
         ),
         (
             r#""t": {"dtype": "F32", "shape": [1], "data_offsets": [0, 4], "x": 1}"#,
-            "unknown field",
+            "unknown field `x`",
         ),
     ];
     for (entry, needle) in cases {
@@ -309,26 +309,50 @@ fn wrong_shape() {
 #[test]
 fn wrong_dtype() {
     let meta = small();
-    let bytes = common::file(&meta, 1);
-    // Re-label one tensor as I32 (same element size, so offsets stay valid).
-    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-    let header = std::str::from_utf8(&bytes[8..8 + header_len]).unwrap();
-    let mut json: serde_json::Value = serde_json::from_str(header).unwrap();
-    json["mean.bias"]["dtype"] = "I32".into();
-    let header = json.to_string();
-    let bytes = raw(&header, &bytes[8 + header_len..]);
+    let file = common::file(&meta, 1);
+    let header_len = u64::from_le_bytes(file[..8].try_into().unwrap()) as usize;
+    let header = std::str::from_utf8(&file[8..8 + header_len]).unwrap();
+    let data = &file[8 + header_len..];
+    // `mean.bias` (2 x F32, 8 bytes) relabelled: dtype and shape, then the file is loaded.
+    let relabel = |dtype: &str, shape: serde_json::Value| {
+        let mut json: serde_json::Value = serde_json::from_str(header).unwrap();
+        json["mean.bias"]["dtype"] = dtype.into();
+        json["mean.bias"]["shape"] = shape;
+        load(&raw(&json.to_string(), data))
+    };
+    // Same element size, so offsets stay valid.
     assert_eq!(
-        load(&bytes),
+        relabel("I32", serde_json::json!([2])),
         WeightsError::WrongDtype {
             tensor: "mean.bias".into(),
             dtype: "I32".into()
         }
     );
-    // F16 needs half the bytes: the offsets no longer match the shape.
-    json["mean.bias"]["dtype"] = "F16".into();
-    let file = common::file(&meta, 1);
-    let bytes = raw(&json.to_string(), &file[8 + header_len..]);
-    assert!(matches!(load(&bytes), WeightsError::DataOffsets { .. }));
+    // Every dtype of the format is known, also those newer than F8_E4M3: 8 bytes of 8-bit floats.
+    assert_eq!(
+        relabel("F8_E4M3FNUZ", serde_json::json!([8])),
+        WeightsError::WrongDtype {
+            tensor: "mean.bias".into(),
+            dtype: "F8_E4M3FNUZ".into()
+        }
+    );
+    // F16 needs half the bytes, C64 twice as many: the offsets no longer match the shape.
+    assert!(matches!(
+        relabel("F16", serde_json::json!([2])),
+        WeightsError::DataOffsets { needed: 4, .. }
+    ));
+    assert!(matches!(
+        relabel("C64", serde_json::json!([2])),
+        WeightsError::DataOffsets { needed: 16, .. }
+    ));
+    // 15 four-bit values are 60 bits, not whole bytes.
+    match relabel("F4", serde_json::json!([3, 5])) {
+        WeightsError::TensorEntry { tensor, problem } => {
+            assert_eq!(tensor, "mean.bias");
+            assert!(problem.contains("do not fill whole bytes"), "{problem}");
+        }
+        other => panic!("F4 [3, 5]: {other:?}"),
+    }
 }
 
 #[test]
@@ -451,6 +475,67 @@ fn every_error_message_is_one_line() {
     for err in errors {
         let text = err.to_string();
         assert!(!text.contains('\n') && !text.is_empty(), "{text:?}");
+    }
+}
+
+#[test]
+fn the_reference_crate_reads_what_encode_writes() {
+    let meta = small();
+    let tensors = common::tensors(&meta, 2);
+    let bytes = encode(&meta.to_map(), &tensors);
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    assert_eq!(st.len(), tensors.len());
+    for tensor in &tensors {
+        let view = st.tensor(&tensor.name).unwrap();
+        assert_eq!(view.dtype(), safetensors::Dtype::F32);
+        assert_eq!(view.shape(), tensor.shape.as_slice());
+        let values: Vec<u8> = tensor.values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        assert_eq!(view.data(), values.as_slice(), "{}", tensor.name);
+    }
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let metadata: BTreeMap<String, String> =
+        header.metadata().clone().unwrap().into_iter().collect();
+    assert_eq!(metadata, meta.to_map());
+}
+
+/// Why container.rs checks the framing and the byte ranges itself: the reference parser
+/// (`SafeTensors::deserialize`) accepts or reports without names what these tests require to be
+/// named. If this test fails, a newer crate gives the detail and the hand checks can go.
+#[test]
+fn the_reference_crate_lacks_the_detail_of_the_named_errors() {
+    use safetensors::SafeTensorError as E;
+    let reference = |bytes: &[u8]| safetensors::SafeTensors::deserialize(bytes).map(|_| ());
+    let entry = |entries: &str| format!(r#"{{"__metadata__": {}, {entries}}}"#, meta_json());
+    let unknown_field =
+        entry(r#""t": {"dtype": "F32", "shape": [1], "data_offsets": [0, 4], "x": 1}"#);
+    assert!(reference(&raw(&unknown_field, &[0; 4])).is_ok());
+    assert!(reference(&raw("{}", &[])).is_ok(), "no __metadata__");
+    let short_offsets = entry(r#""t": {"dtype": "F32", "shape": [2], "data_offsets": [0, 4]}"#);
+    assert!(matches!(
+        reference(&raw(&short_offsets, &[0; 4])),
+        Err(E::TensorInvalidInfo)
+    ));
+    let file = common::file(&small(), 1);
+    let mut trailing = file.clone();
+    trailing.push(0);
+    for bytes in [&file[..file.len() - 4], &trailing[..]] {
+        assert!(matches!(reference(bytes), Err(E::MetadataIncompleteBuffer)));
+    }
+    let gap = entry(r#""t": {"dtype": "F32", "shape": [1], "data_offsets": [4, 8]}"#);
+    let overlap = entry(
+        r#""a": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]},
+           "b": {"dtype": "F32", "shape": [1], "data_offsets": [4, 8]}"#,
+    );
+    for header in [gap, overlap] {
+        assert!(matches!(
+            reference(&raw(&header, &[0; 8])),
+            Err(E::InvalidOffset(_))
+        ));
+    }
+    let bad_dtype = entry(r#""t": {"dtype": "Q7", "shape": [1], "data_offsets": [0, 4]}"#);
+    match reference(&raw(&bad_dtype, &[0; 4])) {
+        Err(E::InvalidHeaderDeserialization(err)) => assert!(!err.to_string().contains("`t`")),
+        other => panic!("{other:?}"),
     }
 }
 
