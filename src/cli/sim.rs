@@ -119,65 +119,92 @@ pub struct ScriptStep {
 }
 
 /// Parses an action script: lines of four finite numbers separated by commas; blank lines and
-/// `#` comments are skipped; the first line may be the header [`ACTION_COLUMNS`], exactly.
+/// `#` comments (also after the numbers) are skipped; the first line may be the header
+/// [`ACTION_COLUMNS`], exactly.
+///
+/// Each line is one CSV record, split by the `csv` crate (cells trimmed, quotes allowed) and typed
+/// by serde; the lines are numbered here because the csv reader's positions leave out the
+/// comment and blank lines it skips (see `tracker_ipc::replay`).
 pub fn parse_actions(text: &str, file: &str) -> Result<Vec<ScriptStep>> {
     let mut out = Vec::new();
     let mut first = true;
     for (i, raw) in text.lines().enumerate() {
+        let line_no = i + 1;
         let line = raw.split('#').next().unwrap_or("").trim();
         if line.is_empty() {
             continue;
         }
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        let fields = action_cells(line)
+            .with_context(|| format!("{file}:{line_no}: not one line of comma-separated cells"))?;
         // Only the documented header is skipped: any other line of words (a misspelt header,
         // `nan,nan,nan,nan`) is reported below rather than silently dropped.
-        if std::mem::take(&mut first) && fields == ACTION_COLUMNS {
+        if std::mem::take(&mut first) && fields.iter().eq(ACTION_COLUMNS) {
             continue;
         }
         if fields.len() != 4 {
             bail!(
-                "{file}:{}: expected 4 comma-separated numbers ({}), found {} fields",
-                i + 1,
+                "{file}:{line_no}: expected 4 comma-separated numbers ({}), found {} fields",
                 ACTION_COLUMNS.join(", "),
                 fields.len()
             );
         }
-        let mut v = [0.0; 4];
-        for (k, f) in fields.iter().enumerate() {
-            let column = ACTION_COLUMNS[k];
-            let x = f.parse::<f64>().map_err(|_| {
-                let hint = if out.is_empty() {
-                    format!(
-                        " (the only header allowed is `{}`)",
-                        ACTION_COLUMNS.join(",")
-                    )
-                } else {
-                    String::new()
-                };
-                anyhow::anyhow!(
-                    "{file}:{}: column {} ({column}): `{f}` is not a number{hint}",
-                    i + 1,
-                    k + 1
-                )
-            })?;
-            if !x.is_finite() {
-                bail!(
-                    "{file}:{}: column {} ({column}): `{f}` is not a finite number",
-                    i + 1,
-                    k + 1
-                );
+        let speeds: [f64; 4] = fields.deserialize(None).map_err(|err| {
+            let k = match err.kind() {
+                csv::ErrorKind::Deserialize { err, .. } => err.field(),
+                _ => None,
             }
-            v[k] = x;
+            .and_then(|k| usize::try_from(k).ok())
+            .filter(|&k| k < 4);
+            let Some(k) = k else {
+                return anyhow::anyhow!("{file}:{line_no}: {err}");
+            };
+            let hint = if out.is_empty() {
+                format!(
+                    " (the only header allowed is `{}`)",
+                    ACTION_COLUMNS.join(",")
+                )
+            } else {
+                String::new()
+            };
+            anyhow::anyhow!(
+                "{file}:{line_no}: column {} ({}): `{}` is not a number{hint}",
+                k + 1,
+                ACTION_COLUMNS[k],
+                &fields[k]
+            )
+        })?;
+        if let Some(k) = speeds.iter().position(|x| !x.is_finite()) {
+            bail!(
+                "{file}:{line_no}: column {} ({}): `{}` is not a finite number",
+                k + 1,
+                ACTION_COLUMNS[k],
+                &fields[k]
+            );
         }
         out.push(ScriptStep {
-            line: i + 1,
-            speeds: v,
+            line: line_no,
+            speeds,
         });
     }
     if out.is_empty() {
         bail!("no actions in {file}");
     }
     Ok(out)
+}
+
+/// One line's CSV cells (trimmed). A line the csv reader reads as several records (a lone
+/// carriage return inside it) is an error.
+fn action_cells(line: &str) -> Result<csv::StringRecord> {
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .trim(csv::Trim::All)
+        .from_reader(line.as_bytes());
+    let mut record = csv::StringRecord::new();
+    reader.read_record(&mut record)?;
+    if reader.read_record(&mut csv::StringRecord::new())? {
+        bail!("a carriage return inside the line starts a second record");
+    }
+    Ok(record)
 }
 
 /// Warns once per axis about the steps the simulator will clip to its speed limits, so a
@@ -338,4 +365,25 @@ fn bench(anatomy: Option<&Path>, steps: u64, json: bool) -> Result<()> {
         println!("(b) single wire, {nodes_b} nodes, curved tube: {sb:.0} control steps/s");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn action_lines_are_numbered_in_the_file_with_comments_and_quotes() {
+        let text = "# a script\n\n\"10\", 0 ,0,0 # push\n  # pause\n0,0,0,0\n";
+        let steps = parse_actions(text, "a.csv").unwrap();
+        let lines: Vec<usize> = steps.iter().map(|s| s.line).collect();
+        assert_eq!(lines, [3, 5]);
+        assert_eq!(steps[0].speeds, [10.0, 0.0, 0.0, 0.0]);
+        let err = parse_actions("0,0,0,0\n\n# c\n1,2,x,4\n", "a.csv").unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "a.csv:4: column 3 (catheter_translation_mm_s): `x` is not a number"
+        );
+        let err = parse_actions("0,0,0,0\n1,2\r3,4\n", "a.csv").unwrap_err();
+        assert!(format!("{err:#}").starts_with("a.csv:2: "), "{err:#}");
+    }
 }

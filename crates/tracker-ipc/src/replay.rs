@@ -1,7 +1,10 @@
 //! Recorded tip tracks as CSV, for `hmmarl tracker replay` (format specified in the README).
 //!
 //! Parsing takes text, not a path, so it is testable without files; errors name the line (1-based)
-//! and column.
+//! and column. Each line that is not a comment is one CSV record, split by the `csv` crate and
+//! typed by serde. The lines are numbered here, not by the csv reader: csv 1.4's record positions
+//! leave out the comment and blank lines it skips (a record after one `#` line reports the
+//! comment's line and byte), so its line numbers are wrong in exactly the files this format allows.
 
 use crate::messages::POINTS_PER_DEVICE;
 use crate::values::DevicePoints;
@@ -81,55 +84,94 @@ pub enum CsvError {
     /// No data row.
     #[error("no data rows after the header")]
     Empty,
+    /// A line the csv reader cannot read as one record.
+    #[error("line {line}: {problem}")]
+    Malformed {
+        /// Line number.
+        line: usize,
+        /// What the csv reader found.
+        problem: String,
+    },
 }
 
 fn column_names() -> Vec<&'static str> {
     HEADER.split(',').collect()
 }
 
-fn parse_number(line: usize, column: &'static str, cell: &str) -> Result<f64, CsvError> {
-    match cell.trim().parse::<f64>() {
-        Ok(v) if v.is_finite() => Ok(v),
-        _ => Err(CsvError::NotANumber {
+/// One device's cells as serde reads them: three points (x, y; both empty for a missing point)
+/// and the confidence.
+type DeviceCells = ([Option<f64>; 2 * POINTS_PER_DEVICE], f64);
+
+/// A data row's cells in header order.
+type RowCells = (f64, DeviceCells, DeviceCells);
+
+/// Splits one line into its CSV cells (trimmed; quotes allowed). A line the csv reader reads as
+/// several records (a lone carriage return inside it) is malformed.
+fn cells_of(line: usize, text: &str) -> Result<csv::StringRecord, CsvError> {
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let malformed = |problem: String| CsvError::Malformed { line, problem };
+    let mut record = csv::StringRecord::new();
+    let mut rest = csv::StringRecord::new();
+    reader
+        .read_record(&mut record)
+        .map_err(|err| malformed(err.to_string()))?;
+    if reader
+        .read_record(&mut rest)
+        .map_err(|err| malformed(err.to_string()))?
+    {
+        return Err(malformed(
+            "the line holds more than one record (a carriage return inside it)".to_owned(),
+        ));
+    }
+    Ok(record)
+}
+
+fn finite(line: usize, column: &'static str, value: f64, cell: &str) -> Result<f64, CsvError> {
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(CsvError::NotANumber {
             line,
             column,
             value: cell.to_owned(),
-        }),
+        })
     }
 }
 
-fn parse_device(
+/// The device's points (tip first, no point after a missing one) from its cells, whose column
+/// names are `names` and raw text `raw`.
+fn device(
     line: usize,
     names: &[&'static str],
-    cells: &[&str],
+    raw: &[&str],
+    (coordinates, confidence): DeviceCells,
 ) -> Result<DevicePoints, CsvError> {
     let mut points = Vec::with_capacity(POINTS_PER_DEVICE);
     let mut gap = false;
     for i in 0..POINTS_PER_DEVICE {
-        let (x, y) = (cells[2 * i].trim(), cells[2 * i + 1].trim());
-        match (x.is_empty(), y.is_empty()) {
-            (true, true) => gap = true,
-            (false, false) => {
+        let column = names[2 * i];
+        match (coordinates[2 * i], coordinates[2 * i + 1]) {
+            (None, None) => gap = true,
+            (Some(x), Some(y)) => {
                 if gap {
-                    return Err(CsvError::PointAfterGap {
-                        line,
-                        column: names[2 * i],
-                    });
+                    return Err(CsvError::PointAfterGap { line, column });
                 }
-                let x = parse_number(line, names[2 * i], x)? as f32;
-                let y = parse_number(line, names[2 * i + 1], y)? as f32;
+                let x = finite(line, column, x, raw[2 * i])? as f32;
+                let y = finite(line, names[2 * i + 1], y, raw[2 * i + 1])? as f32;
                 points.push([x, y]);
             }
-            _ => {
-                return Err(CsvError::HalfPoint {
-                    line,
-                    column: names[2 * i],
-                });
-            }
+            _ => return Err(CsvError::HalfPoint { line, column }),
         }
     }
-    let confidence = parse_number(line, names[6], cells[6])? as f32;
-    Ok(DevicePoints::new(&points, confidence).expect("at most POINTS_PER_DEVICE points"))
+    let confidence = finite(line, names[6], confidence, raw[6])? as f32;
+    // At most POINTS_PER_DEVICE points by construction.
+    DevicePoints::new(&points, confidence).ok_or_else(|| CsvError::Malformed {
+        line,
+        problem: "too many points".to_owned(),
+    })
 }
 
 /// Parses a replay file. Rows are checked for shape only; the values (image bounds, confidence
@@ -139,15 +181,17 @@ pub fn parse_csv(text: &str) -> Result<Vec<ReplayRow>, CsvError> {
     let mut lines = text
         .lines()
         .enumerate()
-        .map(|(i, l)| (i + 1, l.trim_end_matches('\r')))
+        .map(|(i, l)| (i + 1, l))
         .filter(|(_, l)| !l.trim_start().starts_with('#') && !l.trim().is_empty());
     match lines.next() {
-        Some((_, l)) if l.trim() == HEADER => {}
         Some((line, l)) => {
-            return Err(CsvError::BadHeader {
-                line,
-                found: l.to_owned(),
-            });
+            let header = cells_of(line, l)?;
+            if !header.iter().eq(names.iter().copied()) {
+                return Err(CsvError::BadHeader {
+                    line,
+                    found: l.to_owned(),
+                });
+            }
         }
         None => {
             return Err(CsvError::BadHeader {
@@ -159,14 +203,36 @@ pub fn parse_csv(text: &str) -> Result<Vec<ReplayRow>, CsvError> {
     let mut rows = Vec::new();
     let mut previous = 0.0_f64;
     for (line, l) in lines {
-        let cells: Vec<&str> = l.split(',').collect();
-        if cells.len() != COLUMNS {
+        let record = cells_of(line, l)?;
+        if record.len() != COLUMNS {
             return Err(CsvError::ColumnCount {
                 line,
-                found: cells.len(),
+                found: record.len(),
             });
         }
-        let t_s = parse_number(line, names[0], cells[0])?;
+        let raw: Vec<&str> = record.iter().collect();
+        let (t_s, guidewire, catheter): RowCells = record.deserialize(None).map_err(|err| {
+            // The only cells serde can fail on are numbers (the count is checked above).
+            let field = match err.kind() {
+                csv::ErrorKind::Deserialize { err, .. } => err.field(),
+                _ => None,
+            };
+            match field
+                .and_then(|f| usize::try_from(f).ok())
+                .filter(|&f| f < COLUMNS)
+            {
+                Some(f) => CsvError::NotANumber {
+                    line,
+                    column: names[f],
+                    value: raw[f].to_owned(),
+                },
+                None => CsvError::Malformed {
+                    line,
+                    problem: err.to_string(),
+                },
+            }
+        })?;
+        let t_s = finite(line, names[0], t_s, raw[0])?;
         if t_s < 0.0 || t_s < previous {
             return Err(CsvError::TimeBackwards {
                 line,
@@ -175,8 +241,8 @@ pub fn parse_csv(text: &str) -> Result<Vec<ReplayRow>, CsvError> {
             });
         }
         previous = t_s;
-        let guidewire = parse_device(line, &names[1..8], &cells[1..8])?;
-        let catheter = parse_device(line, &names[8..15], &cells[8..15])?;
+        let guidewire = device(line, &names[1..8], &raw[1..8], guidewire)?;
+        let catheter = device(line, &names[8..15], &raw[8..15], catheter)?;
         rows.push(ReplayRow {
             t_s,
             guidewire,
@@ -221,6 +287,37 @@ mod tests {
     }
 
     #[test]
+    fn cells_may_be_quoted_and_spaced_and_the_header_too() {
+        let text = format!(
+            "{}\n\"0.5\", 10 ,20,,,,,0.9,,,,,,,0\n",
+            HEADER.replace(',', ", ")
+        );
+        let rows = parse_csv(&text).unwrap();
+        assert_eq!(rows[0].t_s, 0.5);
+        assert_eq!(rows[0].guidewire.points_mm(), &[[10.0, 20.0]]);
+    }
+
+    /// Why the lines are numbered here: csv 1.4 gives a record after skipped comment and blank
+    /// lines the position where the skipped lines start. If this fails, its positions are right.
+    #[test]
+    fn the_csv_reader_does_not_count_skipped_lines() {
+        let text = "1,2\n# comment\n\n3,4\n";
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .comment(Some(b'#'))
+            .from_reader(text.as_bytes());
+        let positions: Vec<(u64, u64)> = reader
+            .records()
+            .map(|r| {
+                let p = r.unwrap().position().unwrap().clone();
+                (p.line(), p.byte())
+            })
+            .collect();
+        // The second record is on line 4 at byte 15.
+        assert_eq!(positions, [(1, 0), (2, 4)]);
+    }
+
+    #[test]
     fn errors_name_line_and_column() {
         let err = parse_csv(&file(&["0.0,10,abc,,,,,0.9,,,,,,,0"])).unwrap_err();
         assert_eq!(
@@ -259,6 +356,26 @@ mod tests {
         let err = parse_csv("t,x\n1,2\n").unwrap_err();
         assert!(matches!(err, CsvError::BadHeader { line: 1, .. }));
         assert_eq!(parse_csv(&file(&[])).unwrap_err(), CsvError::Empty);
+        // Lines count comments and blank lines (the csv reader's own positions would not).
+        let text = file(&[
+            "0.0,10,20,,,,,0.9,,,,,,,0",
+            "# pause",
+            "",
+            "0.1,10,20,,,,,x,,,,,,,0",
+        ]);
+        assert_eq!(
+            parse_csv(&text).unwrap_err(),
+            CsvError::NotANumber {
+                line: 6,
+                column: "gw_confidence",
+                value: "x".into()
+            }
+        );
+        let err = parse_csv(&file(&["0.0,10,20,,,,,0.9\r0.1,,,,,,,0"])).unwrap_err();
+        assert!(
+            matches!(err, CsvError::Malformed { line: 3, .. }),
+            "{err:?}"
+        );
         let err = parse_csv(&file(&["0.0,NaN,20,,,,,0.9,,,,,,,0"])).unwrap_err();
         assert!(matches!(
             err,
