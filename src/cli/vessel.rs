@@ -1,4 +1,4 @@
-//! `hmmarl vessel ...` subcommands: generate, stats, augment, import, fuse, mesh, plot.
+//! `hmmarl vessel ...` subcommands: generate, heldout, stats, augment, import, fuse, mesh, plot.
 //!
 //! Thin wrappers over `vessel_tree`'s tools; every error becomes one line naming the file.
 
@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
-use vessel_tree::generator::{self, GeneratorParams, PRESETS};
+use vessel_tree::generator::{self, GeneratorParams, PRESETS, heldout};
 use vessel_tree::slicer::{self, CenterlineSet};
 use vessel_tree::stats::{self, MeanSd, TreeStats};
 use vessel_tree::{ArchType, Branch, VesselTree, augment, fuse, mesh, plot};
@@ -49,6 +49,14 @@ enum Command {
         /// Output file.
         #[arg(short, long)]
         output: Option<PathBuf>,
+    },
+    /// Write the held-out evaluation set (generated from the reserved seeds 90000-99999 and
+    /// augmented variants of the ten patients) as DIR/<name>.json plus DIR/manifest.json;
+    /// regenerates assets/vessels/heldout (assets/vessels/README.md, "Held-out set").
+    Heldout {
+        /// Output directory.
+        #[arg(short, long, default_value = "assets/vessels/heldout")]
+        output: PathBuf,
     },
     /// Statistics of one or more anatomies (table, or JSON with --json).
     Stats {
@@ -195,6 +203,28 @@ pub fn run(args: Args) -> Result<()> {
                 if tree.bovine() { " bovine" } else { "" },
                 s.right_tortuosity.unwrap_or(f64::NAN),
                 s.left_tortuosity.unwrap_or(f64::NAN)
+            );
+            Ok(())
+        }
+        Command::Heldout { output } => {
+            std::fs::create_dir_all(&output)
+                .with_context(|| format!("{}: cannot create", output.display()))?;
+            let members = heldout::members();
+            let progress = super::progress::bar(members.len() as u64, "held-out anatomies", false);
+            for m in &members {
+                progress.set_message(m.name.clone());
+                let tree = heldout::build(m)?;
+                let path = output.join(format!("{}.json", m.name));
+                tree.save(&path)?;
+                progress.inc(1);
+            }
+            progress.finish_and_clear();
+            let manifest = output.join("manifest.json");
+            write_text(&manifest, &heldout::manifest_json())?;
+            println!(
+                "wrote {} held-out anatomies and {}",
+                members.len(),
+                manifest.display()
             );
             Ok(())
         }

@@ -25,7 +25,10 @@
 //! height classification prescribes (see [`crate::stats::classify_arch`] for the exact rule,
 //! which is also used to check every generated tree). The left common carotid (LCCA) takes off
 //! 12-20 mm and the left subclavian (LSA) a further 22-30 mm along the arch (stEVE's offsets), or,
-//! in the bovine variant, the LCCA leaves the BCT 8-12 mm from its origin. The BCT leaves the arch
+//! in the bovine variant, the LCCA leaves the BCT 0-10 mm past the BCT's origin (where its
+//! centerline leaves the arch lumen): a common ostium at 0, the LCCA arising from the trunk
+//! beyond, outside the aorta either way, turned 40-60 deg from the trunk's course towards the
+//! left and up. The BCT leaves the arch
 //! leaning against the flow (an obtuse take-off angle, about 100-115 deg to the arch tangent in
 //! the flow direction); the LCCA leans with the flow (about 55-65 deg), the more acute take-off
 //! that makes the left side harder to catheterise.
@@ -52,6 +55,9 @@ use rand_chacha::ChaCha8Rng;
 use crate::error::TreeError;
 use crate::model::{ArchType, Branch, Insertion, Region, VesselTree, names, regions};
 use crate::stats::{self, Side};
+
+#[path = "generator_heldout.rs"]
+pub mod heldout;
 
 /// Centerline point spacing of the aorta branches, mm.
 pub const AORTA_SPACING_MM: f64 = 2.0;
@@ -699,12 +705,20 @@ impl Shape {
                 BRANCH_SPACING_MM,
             );
             let bct_cum = cumulative(&bct_pts);
-            let s = rng.random_range(8.0..12.0);
+            // The LCCA leaves the trunk outside the aorta: 0-10 mm past the BCT's origin (where
+            // its centerline leaves the arch lumen, `stats::classify_arch`'s definition). Near
+            // 0 it is the common ostium of the BCT and the LCCA, further up the LCCA arising
+            // from the trunk itself, "within 1 cm of its origin" (the two variants called
+            // bovine: Layton et al., AJNR 2006). Until issue 19 the distance was counted from
+            // the BCT's first centerline point, on the arch's centerline, so the LCCA started
+            // inside the aortic lumen and ran 5-16 mm along it: an ostium on the arch wall
+            // pointing back against a catheter coming round the arch, which neither variant
+            // has.
+            let exit = lumen_exit_arc(&bct_pts, &bct_cum, arch_radius_at(bct_takeoff_mm));
+            let s = exit + rng.random_range(0.0..BOVINE_LCCA_MAX_MM);
             let (p, t) = point_and_tangent(&bct_pts, &bct_cum, s);
-            (
-                p,
-                (Vector3::new(1.0, 0.1, 0.35).normalize() + t * 0.4).normalize(),
-            )
+            let angle = rng.random_range(BOVINE_LCCA_ANGLE_DEG.0..BOVINE_LCCA_ANGLE_DEG.1);
+            (p, bovine_lcca_direction(t, angle.to_radians()))
         } else {
             let (p, t) = point_and_tangent(&arch_pts, &arch_cum, lcca_takeoff_mm);
             let n = outward_normal(p, t, arch_center);
@@ -977,6 +991,40 @@ fn draw_carotid(
         ica_coil: Coil::draw(rng, (30.0, 42.0)),
         cca_share: rng.random_range(0.3..0.5),
     }
+}
+
+/// Largest distance of a bovine LCCA's take-off from the BCT's origin (where the BCT leaves the
+/// arch lumen), mm: "within 1 cm" (Radiopaedia, "bovine arch"; Layton et al., AJNR 27:1541, 2006).
+pub const BOVINE_LCCA_MAX_MM: f64 = 10.0;
+
+/// Range of the angle between the BCT's course and a bovine LCCA's first direction, degrees.
+const BOVINE_LCCA_ANGLE_DEG: (f64, f64) = (40.0, 60.0);
+
+/// Arc length at which a branch's centerline leaves the lumen of radius `parent_radius` around
+/// its first point (linearly interpolated; the branch's length if it never does).
+fn lumen_exit_arc(points: &[Point3<f64>], cum: &[f64], parent_radius: f64) -> f64 {
+    let start = points[0];
+    for i in 1..points.len() {
+        let (d0, d1) = ((points[i - 1] - start).norm(), (points[i] - start).norm());
+        if d1 >= parent_radius {
+            let f = if d1 > d0 {
+                ((parent_radius - d0) / (d1 - d0)).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
+            return cum[i - 1] + (cum[i] - cum[i - 1]) * f;
+        }
+    }
+    cum[cum.len() - 1]
+}
+
+/// First direction of a bovine LCCA: the BCT's tangent `t` turned by `angle` towards the
+/// patient's left and up, so the LCCA climbs away from the arch (below it, for a Type III
+/// arch's low trunk) before crossing to the left side of the neck.
+fn bovine_lcca_direction(t: Vector3<f64>, angle: f64) -> Vector3<f64> {
+    let left_up = Vector3::new(1.0, 0.0, 1.0).normalize();
+    let across = (left_up - t * left_up.dot(&t)).normalize();
+    (t * angle.cos() + across * angle.sin()).normalize()
 }
 
 /// Outward unit normal of the arch at a point with tangent `t`: away from the arch centre,
@@ -1270,5 +1318,82 @@ fn finish_branch(
         takeoff_mm: takeoff,
         points_mm: points,
         radii_mm,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Largest clearance of `p` in the tapered tubes of one branch (> 0 inside).
+    fn branch_clearance(b: &Branch, p: &Point3<f64>) -> f64 {
+        let mut best = f64::NEG_INFINITY;
+        for (i, w) in b.points_mm.windows(2).enumerate() {
+            let ab = w[1] - w[0];
+            let t = ((p - w[0]).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+            let r = lerp(b.radii_mm[i], b.radii_mm[i + 1], t);
+            best = best.max(r - (w[0] + ab * t - p).norm());
+        }
+        best
+    }
+
+    /// Every bovine LCCA leaves the BCT outside the aortic lumen (at most on its wall, the common
+    /// ostium), and past the BCT's own lumen its tube stays clear of the aorta's: the anatomy of
+    /// both bovine variants. Before issue 19 the take-off lay 1-6 mm inside the arch's lumen on
+    /// every one of 12 anatomies measured, and the LCCA's tube first cleared the aorta 11-22 mm
+    /// along it.
+    #[test]
+    fn bovine_lcca_leaves_the_trunk_outside_the_aorta() {
+        for arch in [ArchType::TypeI, ArchType::TypeII, ArchType::TypeIII] {
+            for seed in 1001..1013 {
+                let params = GeneratorParams {
+                    arch_type: arch,
+                    bovine: true,
+                    ..GeneratorParams::new("t", seed)
+                };
+                let tree = generate(&params).unwrap();
+                let by = |n: &str| &tree.branches()[tree.branch_id(n).unwrap()];
+                let aorta = [
+                    by(names::ASCENDING_AORTA),
+                    by(names::AORTIC_ARCH),
+                    by(names::DESCENDING_AORTA),
+                ];
+                let aorta_clearance = |p: &Point3<f64>| {
+                    aorta
+                        .iter()
+                        .map(|b| branch_clearance(b, p))
+                        .fold(f64::NEG_INFINITY, f64::max)
+                };
+                let (bct, lcca) = (by(names::BCT), by(names::LCCA));
+                assert_eq!(lcca.parent.as_deref(), Some(names::BCT));
+                let origin = aorta_clearance(&lcca.points_mm[0]);
+                assert!(
+                    origin <= 0.0,
+                    "{arch:?} seed {seed}: LCCA take-off {origin:.2} mm inside the aorta"
+                );
+                for (i, (p, r)) in lcca.points_mm.iter().zip(&lcca.radii_mm).enumerate() {
+                    if branch_clearance(bct, p) < 0.0 {
+                        let overlap = aorta_clearance(p) + r;
+                        assert!(
+                            overlap < 0.0,
+                            "{arch:?} seed {seed}: LCCA point {i} reaches {overlap:.2} mm into the aorta"
+                        );
+                    }
+                }
+                // Within 10 mm of the BCT's origin (where its centerline leaves the arch).
+                let bct_cum = cumulative(&bct.points_mm);
+                let arch = by(names::AORTIC_ARCH);
+                let arch_cum = cumulative(&arch.points_mm);
+                let j = arch_cum
+                    .partition_point(|&s| s < bct.takeoff_mm)
+                    .min(arch.radii_mm.len() - 1);
+                let exit = lumen_exit_arc(&bct.points_mm, &bct_cum, arch.radii_mm[j]);
+                let d = lcca.takeoff_mm - exit;
+                assert!(
+                    (-0.5..=BOVINE_LCCA_MAX_MM + 0.5).contains(&d),
+                    "{arch:?} seed {seed}: LCCA {d:.1} mm past the BCT origin"
+                );
+            }
+        }
     }
 }
