@@ -18,6 +18,7 @@ use nav_env::metrics::{self, TaskComparison};
 use nav_env::{EnvOptions, Expert, Mode, NavEnv, SubTask, Task};
 use serde::{Deserialize, Serialize};
 use vessel_tree::VesselTree;
+use vessel_tree::generator::heldout;
 
 /// Arguments of `hmmarl eval`.
 #[derive(Debug, clap::Args)]
@@ -80,7 +81,8 @@ struct RunArgs {
     #[arg(long = "task")]
     tasks: Vec<String>,
     /// Anatomies: preset names (`patient-01`..`patient-10`, `phantom`; loaded from
-    /// `assets/vessels/<name>.json` when that file exists, generated otherwise) or JSON files.
+    /// `assets/vessels/<name>.json` when that file exists, generated otherwise), JSON files, or
+    /// `heldout`: the 34 anatomies of the held-out set (assets/vessels/heldout), or one of them.
     #[arg(long = "anatomy")]
     anatomies: Vec<String>,
     /// Episodes per task and anatomy.
@@ -171,7 +173,7 @@ fn evaluate(args: RunArgs) -> anyhow::Result<()> {
         devices: args.devices.clone(),
         options,
         tasks,
-        anatomies: anatomies
+        anatomies: expand_sets(&anatomies)
             .iter()
             .map(|a| Ok((a.clone(), load_anatomy(a)?)))
             .collect::<anyhow::Result<_>>()?,
@@ -201,12 +203,37 @@ fn evaluate(args: RunArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Loads an anatomy: a JSON file path, `assets/vessels/<name>.json`, or a generator preset
-/// (`VesselTree::resolve`; the shipped files are the presets, so both give the same tree).
+/// `--anatomy` values with the set name `heldout` replaced by its members' names, in the set's
+/// order (`vessel_tree::generator::heldout`).
+fn expand_sets(specs: &[String]) -> Vec<String> {
+    specs
+        .iter()
+        .flat_map(|s| {
+            if s == heldout::SET_NAME {
+                heldout::members().into_iter().map(|m| m.name).collect()
+            } else {
+                vec![s.clone()]
+            }
+        })
+        .collect()
+}
+
+/// Loads an anatomy: a JSON file path, `assets/vessels/<name>.json`, a held-out member
+/// (`assets/vessels/heldout/<name>.json`, built from code where the file is missing), or a
+/// generator preset (`VesselTree::resolve`; the shipped files are the presets, so both give the
+/// same tree).
 pub(crate) fn load_anatomy(spec: &str) -> anyhow::Result<VesselTree> {
+    let plain = !spec.ends_with(".json") && !Path::new(spec).is_file();
     let asset = Path::new("assets/vessels").join(format!("{spec}.json"));
-    if !spec.ends_with(".json") && !Path::new(spec).is_file() && asset.is_file() {
+    if plain && asset.is_file() {
         return VesselTree::load(&asset).with_context(|| format!("loading {}", asset.display()));
+    }
+    if plain && let Some(member) = heldout::members().into_iter().find(|m| m.name == spec) {
+        let file = Path::new(heldout::ASSET_DIR).join(format!("{spec}.json"));
+        if file.is_file() {
+            return VesselTree::load(&file).with_context(|| format!("loading {}", file.display()));
+        }
+        return Ok(heldout::build(&member)?);
     }
     Ok(VesselTree::resolve(spec)?)
 }
