@@ -5,6 +5,8 @@
 //! line and the field.
 
 use serde::{Deserialize, Serialize};
+use toml::Spanned;
+use toml::de::{DeString, DeTable, DeValue};
 
 /// Bending stiffness along one device.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -240,7 +242,7 @@ impl WallModel {
         ] {
             if !(w.stiffness_n_per_mm2.is_finite() && w.stiffness_n_per_mm2 >= 0.0) {
                 return Err(InvalidValue {
-                    key: name,
+                    path: vec![name, "stiffness_n_per_mm2"],
                     message: format!(
                         "`{name}.stiffness_n_per_mm2` must be finite and >= 0, got {}",
                         w.stiffness_n_per_mm2
@@ -251,7 +253,7 @@ impl WallModel {
                 && (0.0..=1.0).contains(&w.max_displacement_fraction))
             {
                 return Err(InvalidValue {
-                    key: name,
+                    path: vec![name, "max_displacement_fraction"],
                     message: format!(
                         "`{name}.max_displacement_fraction` must be in [0, 1], got {}",
                         w.max_displacement_fraction
@@ -294,12 +296,13 @@ pub struct DeviceFileError {
     pub message: String,
 }
 
-/// A value that `validate` rejected. It is found before line numbers are known: the key
-/// locates the line in the file's text afterwards ([`DeviceSet::from_toml_str`]).
+/// A value that `validate` rejected. It is found on the typed set, before line numbers are
+/// known: the path locates the line in the file's text afterwards ([`DeviceSet::from_toml_str`]).
 #[derive(Debug, Clone, PartialEq)]
 struct InvalidValue {
-    /// The TOML key at fault (within the device's or wall's table).
-    key: &'static str,
+    /// The TOML key at fault within the device's or wall's table: a device's key (found in any
+    /// of its sub-tables), or a wall class and its key.
+    path: Vec<&'static str>,
     /// What is wrong, naming the key.
     message: String,
 }
@@ -364,7 +367,7 @@ impl DeviceParams {
                 Ok(())
             } else {
                 Err(InvalidValue {
-                    key: name,
+                    path: vec![name],
                     message: format!("`{name}` must be a positive number, got {v}"),
                 })
             }
@@ -374,7 +377,7 @@ impl DeviceParams {
                 Ok(())
             } else {
                 Err(InvalidValue {
-                    key: name,
+                    path: vec![name],
                     message: format!("`{name}` must be >= 0, got {v}"),
                 })
             }
@@ -384,7 +387,7 @@ impl DeviceParams {
         nonneg("inner_diameter_mm", self.inner_diameter_mm)?;
         if self.inner_diameter_mm >= self.outer_diameter_mm {
             return Err(InvalidValue {
-                key: "inner_diameter_mm",
+                path: vec!["inner_diameter_mm"],
                 message: format!(
                     "`inner_diameter_mm` ({}) must be smaller than `outer_diameter_mm` ({})",
                     self.inner_diameter_mm, self.outer_diameter_mm
@@ -405,7 +408,7 @@ impl DeviceParams {
         let ts = &self.tip_shape;
         if !(ts.bend_angle_deg.is_finite() && ts.bend_angle_deg.abs() <= 270.0) {
             return Err(InvalidValue {
-                key: "bend_angle_deg",
+                path: vec!["bend_angle_deg"],
                 message: format!(
                     "`bend_angle_deg` must be within [-270, 270], got {}",
                     ts.bend_angle_deg
@@ -418,7 +421,7 @@ impl DeviceParams {
         pos("tip_spacing_mm", d.tip_spacing_mm)?;
         if d.tip_spacing_mm > 2.0 {
             return Err(InvalidValue {
-                key: "tip_spacing_mm",
+                path: vec!["tip_spacing_mm"],
                 message: format!(
                     "`tip_spacing_mm` must be <= 2 mm (the bent tip must be resolved finely), got {}",
                     d.tip_spacing_mm
@@ -427,7 +430,7 @@ impl DeviceParams {
         }
         if d.tip_spacing_mm < 0.2 {
             return Err(InvalidValue {
-                key: "tip_spacing_mm",
+                path: vec!["tip_spacing_mm"],
                 message: format!(
                     "`tip_spacing_mm` must be >= 0.2 mm, got {}",
                     d.tip_spacing_mm
@@ -437,7 +440,7 @@ impl DeviceParams {
         pos("refined_length_mm", d.refined_length_mm)?;
         if d.refined_length_mm < ts.distal_straight_mm + ts.bend_length_mm {
             return Err(InvalidValue {
-                key: "refined_length_mm",
+                path: vec!["refined_length_mm"],
                 message: format!(
                     "`refined_length_mm` ({}) must cover the bent tip (distal_straight_mm + bend_length_mm = {})",
                     d.refined_length_mm,
@@ -448,7 +451,7 @@ impl DeviceParams {
         pos("shaft_spacing_mm", d.shaft_spacing_mm)?;
         if d.shaft_spacing_mm < d.tip_spacing_mm {
             return Err(InvalidValue {
-                key: "shaft_spacing_mm",
+                path: vec!["shaft_spacing_mm"],
                 message: format!(
                     "`shaft_spacing_mm` ({}) must be >= `tip_spacing_mm` ({})",
                     d.shaft_spacing_mm, d.tip_spacing_mm
@@ -500,7 +503,7 @@ fn in_file_terms(message: &str) -> String {
     out.join(" ")
 }
 
-/// 1-based line of byte offset `pos` in `text`.
+/// 1-based line of byte offset `pos` in `text` (the toml crate gives byte spans, not lines).
 fn line_of_offset(text: &str, pos: usize) -> usize {
     1 + text.as_bytes()[..pos.min(text.len())]
         .iter()
@@ -508,29 +511,49 @@ fn line_of_offset(text: &str, pos: usize) -> usize {
         .count()
 }
 
-/// Line of `key = ...` inside the table whose header starts with `[table` (first match), or the
-/// header's line, or 1.
-fn line_of_key(text: &str, table: &str, key: &str) -> usize {
-    let header = format!("[{table}");
-    let mut in_table = false;
-    let mut header_line = 1;
-    for (i, raw) in text.lines().enumerate() {
-        let line = raw.trim();
-        if line.starts_with('[') {
-            in_table = line.starts_with(&header);
-            if in_table && header_line == 1 {
-                header_line = i + 1;
-            }
-            continue;
-        }
-        if in_table
-            && let Some(rest) = line.strip_prefix(key)
-            && rest.trim_start().starts_with('=')
-        {
-            return i + 1;
-        }
+/// The entry `key` of `table` or, depth first, of a table inside it.
+fn find_entry<'t, 'i>(
+    table: &'t DeTable<'i>,
+    key: &str,
+) -> Option<(&'t Spanned<DeString<'i>>, &'t Spanned<DeValue<'i>>)> {
+    table.iter().find(|(k, _)| k.get_ref() == key).or_else(|| {
+        table.iter().find_map(|(_, v)| match v.get_ref() {
+            DeValue::Table(inner) => find_entry(inner, key),
+            _ => None,
+        })
+    })
+}
+
+/// Line of the key at fault, located by the toml crate's spans whether the file writes it under
+/// a table header, as a dotted key or in an inline table: `path[0]` is searched inside the table
+/// `table` (the key names of a device are unique across its sub-tables), the rest of the path
+/// below it. The deepest part found gives the line; none found, the table's own, else 1.
+fn line_of_key(text: &str, table: &str, path: &[&str]) -> usize {
+    let Ok(doc) = DeTable::parse(text) else {
+        return 1;
+    };
+    let Some((table_key, table_value)) = doc.get_ref().iter().find(|(k, _)| k.get_ref() == table)
+    else {
+        return 1;
+    };
+    let mut span = table_key.span();
+    let mut current = table_value;
+    for (i, part) in path.iter().enumerate() {
+        let DeValue::Table(inner) = current.get_ref() else {
+            break;
+        };
+        let found = if i == 0 {
+            find_entry(inner, part)
+        } else {
+            inner.iter().find(|(k, _)| k.get_ref() == part)
+        };
+        let Some((key, value)) = found else {
+            break;
+        };
+        span = key.span();
+        current = value;
     }
-    header_line
+    line_of_offset(text, span.start)
 }
 
 impl DeviceSet {
@@ -542,25 +565,25 @@ impl DeviceSet {
             message: in_file_terms(e.message()),
         })?;
         for (table, dev) in [("guidewire", &set.guidewire), ("catheter", &set.catheter)] {
-            if let Err(InvalidValue { key, message }) = dev.validate() {
+            if let Err(InvalidValue { path, message }) = dev.validate() {
                 return Err(DeviceFileError {
                     file: file.to_string(),
-                    line: line_of_key(text, table, key),
+                    line: line_of_key(text, table, &path),
                     message: format!("{table}: {message}"),
                 });
             }
         }
-        if let Err(InvalidValue { key, message }) = set.wall.validate() {
+        if let Err(InvalidValue { path, message }) = set.wall.validate() {
             return Err(DeviceFileError {
                 file: file.to_string(),
-                line: line_of_key(text, "wall", key),
+                line: line_of_key(text, "wall", &path),
                 message: format!("wall: {message}"),
             });
         }
         if set.guidewire.outer_diameter_mm > set.catheter.inner_diameter_mm {
             return Err(DeviceFileError {
                 file: file.to_string(),
-                line: line_of_key(text, "catheter", "inner_diameter_mm"),
+                line: line_of_key(text, "catheter", &["inner_diameter_mm"]),
                 message: format!(
                     "catheter: `inner_diameter_mm` ({}) must fit the guidewire's `outer_diameter_mm` ({})",
                     set.catheter.inner_diameter_mm, set.guidewire.outer_diameter_mm
@@ -586,5 +609,80 @@ impl DeviceSet {
             DeviceId::Guidewire => &self.guidewire,
             DeviceId::Catheter => &self.catheter,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TIP: &str = "[guidewire.tip_shape]\n# Angled tip (assumed geometry of an \"angled\" hydrophilic wire).\nbend_angle_deg = 45.0\nbend_length_mm = 6.0\ndistal_straight_mm = 2.0\n";
+
+    /// The realistic preset with the guidewire's tip shape written as `tip_shape` (after the
+    /// guidewire's `inner_diameter_mm`) and the error's line and message.
+    fn with_tip_shape(tip_shape: &str) -> (String, DeviceFileError) {
+        assert!(PRESET_REALISTIC.contains(TIP));
+        let text = PRESET_REALISTIC.replace(TIP, "").replacen(
+            "inner_diameter_mm = 0.0\n",
+            &format!("inner_diameter_mm = 0.0\n{tip_shape}"),
+            1,
+        );
+        let err = DeviceSet::from_toml_str(&text, "d.toml").unwrap_err();
+        (text, err)
+    }
+
+    fn line_of(text: &str, needle: &str) -> usize {
+        text.lines().position(|l| l.contains(needle)).unwrap() + 1
+    }
+
+    #[test]
+    fn a_bad_value_is_located_in_a_header_table_a_dotted_key_or_an_inline_table() {
+        // Under its table header.
+        let text = PRESET_REALISTIC.replace("bend_angle_deg = 45.0", "bend_angle_deg = 300.0");
+        let err = DeviceSet::from_toml_str(&text, "d.toml").unwrap_err();
+        assert_eq!(err.line, line_of(&text, "bend_angle_deg = 300"), "{err}");
+        assert!(
+            err.message.starts_with("guidewire: `bend_angle_deg`"),
+            "{err}"
+        );
+        // As dotted keys of [guidewire], one per line.
+        let (text, err) = with_tip_shape(
+            "tip_shape.bend_length_mm = 6.0\ntip_shape.bend_angle_deg = 300.0\ntip_shape.distal_straight_mm = 2.0\n",
+        );
+        assert_eq!(err.line, line_of(&text, "bend_angle_deg = 300"), "{err}");
+        // In an inline table (on the line after the table's start).
+        let (text, err) = with_tip_shape(
+            "tip_shape = { bend_length_mm = 6.0, distal_straight_mm = 2.0,\n  bend_angle_deg = 300.0 }\n",
+        );
+        assert_eq!(err.line, line_of(&text, "bend_angle_deg = 300"), "{err}");
+    }
+
+    #[test]
+    fn a_bad_wall_value_is_located_at_its_key_and_a_cross_check_at_the_catheter() {
+        let text = format!(
+            "{PRESET_REALISTIC}\n[wall.carotid]\nmax_displacement_fraction = 0.2\n\
+             stiffness_n_per_mm2 = -1.0\n"
+        );
+        let err = DeviceSet::from_toml_str(&text, "d.toml").unwrap_err();
+        assert_eq!(
+            err.line,
+            line_of(&text, "stiffness_n_per_mm2 = -1"),
+            "{err}"
+        );
+        let text = PRESET_REALISTIC.replace("inner_diameter_mm = 1.473", "inner_diameter_mm = 0.5");
+        let err = DeviceSet::from_toml_str(&text, "d.toml").unwrap_err();
+        assert_eq!(err.line, line_of(&text, "inner_diameter_mm = 0.5"), "{err}");
+        assert!(err.message.contains("must fit the guidewire"), "{err}");
+    }
+
+    #[test]
+    fn syntax_and_type_errors_give_the_line_of_the_span() {
+        let text = PRESET_REALISTIC.replace("bend_angle_deg = 45.0", "bend_angle_deg = \"45\"");
+        let err = DeviceSet::from_toml_str(&text, "d.toml").unwrap_err();
+        assert_eq!(err.line, line_of(&text, "bend_angle_deg = \"45\""), "{err}");
+        assert!(err.message.contains("a number"), "{err}");
+        let text = PRESET_REALISTIC.replace("length_mm = 1800.0", "length_mm = = 1800.0");
+        let err = DeviceSet::from_toml_str(&text, "d.toml").unwrap_err();
+        assert_eq!(err.line, line_of(&text, "length_mm = = 1800"), "{err}");
     }
 }
