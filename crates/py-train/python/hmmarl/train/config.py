@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ..envs import EnvConfig
+from .heldout import HeldOutError, check_training_anatomies
 
 
 class ConfigError(ValueError):
@@ -294,8 +295,16 @@ def _check(exp: Experiment) -> None:
     need(len(exp.agents) >= 1, "at least one [[agents]] entry")
     tasks = [a.task for a in exp.agents]
     need(len(set(tasks)) == len(tasks), f"agents repeat a task: {tasks}")
+    try:
+        check_training_anatomies(exp.eval.anatomies, "[eval] anatomies")
+    except HeldOutError as err:
+        raise ConfigError(f"{where}: {err}") from None
     for a in exp.agents:
-        exp.env_config(a)  # raises on a bad [env]
+        env = exp.env_config(a)  # raises on a bad [env]
+        try:
+            check_training_anatomies(env.anatomies, f"[env] anatomy of {a.task}")
+        except HeldOutError as err:
+            raise ConfigError(f"{where}: {err}") from None
         need(a.handover is None or exp.mode == "hm", f"{a.task}: handover needs mode = 'hm'")
         need(
             len(a.chains()) <= r.num_envs,

@@ -35,6 +35,7 @@ from .. import SUB_TASKS, export
 from ..evaluation import evaluate
 from .collect import Collector, Handover, Timing, demonstrations
 from .config import CHAIN_PREFIX, AgentSpec, Experiment
+from .heldout import check_training_anatomies
 from .replay import Batch, EpisodeReplay
 from .sac import Sac
 
@@ -138,6 +139,9 @@ class AgentTrainer:
         self.task = spec.task
         self.total = exp.steps(spec)
         self.env_config = exp.env_config(spec)
+        # Also here, for experiments built without `load`/`from_dict`.
+        check_training_anatomies(self.env_config.anatomies, f"[env] anatomy of {self.task}")
+        check_training_anatomies(exp.eval.anatomies, "[eval] anatomies")
         self.handover_files: dict[str, Path] = {}
         # The rollouts' environments: the sub-task's, or the chained long tasks (hand-over).
         self.chains = [Chain(self.task, self.env_config, None)]
