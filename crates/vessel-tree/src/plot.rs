@@ -13,6 +13,16 @@
 //! Lumens are drawn with a depth buffer (the nearer surface wins) and brightness falling off
 //! towards the tube's silhouette; text uses the public-domain 8x8 bitmap font (`font8x8`) scaled 2x.
 //! Rendering is deterministic: the same tree and options give the same bytes.
+//!
+//! Drawn here rather than with `plotters` or `tiny-skia`: neither draws the depth-buffered tube
+//! shading, which stays hand-written either way. plotters 0.3.7's bitmap backend (tried on
+//! patient-01, frontal, 2026-12-20) would take over only the lines and the text; its lines
+//! are not anti-aliased (the same stair steps as `line`'s here), and its text needs a TrueType font
+//! shipped in the repository (`ab_glyph`) or the machine's fonts (`ttf`: font-kit and
+//! fontconfig, so another machine's fonts give another picture). Its anti-aliased 18 px DejaVu
+//! Sans labels looked smoother but were thinner, so the light region colours (`rica` in sky blue)
+//! read worse on white than the 2x bitmap font. tiny-skia (not tried) anti-aliases lines but has
+//! no text rendering, by its own README, so font8x8 would stay. Neither gives a clearer picture.
 
 use std::io::Write;
 use std::path::Path;
