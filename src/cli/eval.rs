@@ -334,3 +334,27 @@ fn bench(task: &str, anatomy: &str, steps: u32, json: bool) -> anyhow::Result<()
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heldout_names_the_whole_set_in_order() {
+        let names = expand_sets(&["patient-01".to_owned(), "heldout".to_owned()]);
+        let members: Vec<String> = heldout::members().into_iter().map(|m| m.name).collect();
+        assert_eq!(names.len(), 1 + members.len());
+        assert_eq!(names[0], "patient-01");
+        assert_eq!(names[1..], members[..]);
+        assert!(members.len() >= 20 + 10);
+    }
+
+    #[test]
+    fn a_member_loads_from_its_shipped_file() {
+        let tree = load_anatomy("heldout-05").unwrap();
+        let file = VesselTree::load(Path::new(heldout::ASSET_DIR).join("heldout-05.json")).unwrap();
+        assert_eq!(tree, file);
+        assert_eq!(tree.name(), "heldout-05");
+        assert!(load_anatomy("heldout-99").is_err());
+    }
+}
