@@ -309,7 +309,7 @@ fn the_operator_and_the_tracker_drive_the_safe_states_of_a_run() {
     let s = await_status(&mut b.statuses, "navigating", Duration::from_secs(5), |s| {
         s.mode == ControllerMode::Navigating && !s.safe_state
     });
-    assert_ne!(s.active_agent, tracker_ipc::Agent::None);
+    assert_ne!(s.active_agent, tracker_ipc::ActiveAgent::None);
     assert!(s.last_action.iter().any(|v| *v != 0.0), "{s:?}");
 
     // The tracker goes silent: the devices are held (200 ms staleness + one period), the run

@@ -16,7 +16,7 @@ use control::{
     TrackedFrame,
 };
 use gcode::{Driver, DriverError, StepCommand};
-use nav_env::{CArmProjection, Mode, SubTask};
+use nav_env::{CArmProjection, Mode};
 use serde_json::{Value, json};
 use tracker_ipc::transport::{OperatorSubscriber, StatusPublisher, TipSubscriber};
 use tracker_ipc::{
@@ -517,7 +517,7 @@ pub fn status_of(
     projection: &CArmProjection,
     mode: Mode,
 ) -> Status {
-    use tracker_ipc::Agent as WireAgent;
+    use tracker_ipc::ActiveAgent;
     let mode_of = match out.state {
         State::Idle | State::Armed(_) => ControllerMode::Idle,
         State::Running(_) | State::Retracting(_) => ControllerMode::Navigating,
@@ -528,13 +528,13 @@ pub fn status_of(
     let (agent, stage, target) = match &out.perceived {
         Some(p) => {
             let t = projection.project(&p.decision.target.point_mm);
-            let agent = match (mode, SubTask::ALL.get(p.decision.agent)) {
-                (Mode::Hm, Some(SubTask::A1)) => WireAgent::A1,
-                (Mode::Hm, Some(SubTask::A2R)) => WireAgent::A2R,
-                (Mode::Hm, Some(SubTask::A2L)) => WireAgent::A2L,
-                (Mode::Hm, Some(SubTask::A3R)) => WireAgent::A3R,
-                (Mode::Hm, Some(SubTask::A3L)) => WireAgent::A3L,
-                _ => WireAgent::None,
+            // HM mode's plan lists the five agents in the study's order (nav-env's
+            // `SubTask::ALL`, which `ActiveAgent::SUB_TASKS` mirrors: a test holds it); a
+            // single agent has no sub-task.
+            let agent = match mode {
+                Mode::Hm => ActiveAgent::from_sub_task_index(p.decision.agent)
+                    .unwrap_or(ActiveAgent::None),
+                Mode::Sa => ActiveAgent::None,
             };
             let t = [t[0] as f32, t[1] as f32];
             let t = if t.iter().all(|v| v.is_finite()) {
@@ -544,7 +544,7 @@ pub fn status_of(
             };
             (agent, p.decision.stage as u32, t)
         }
-        None => (WireAgent::None, 0, [0.0; 2]),
+        None => (ActiveAgent::None, 0, [0.0; 2]),
     };
     let speeds = out
         .command
@@ -572,7 +572,7 @@ pub fn live_view(out: &TickOutput, projection: &CArmProjection, mode: Mode) -> (
     let s = status_of(out, 0, 1, 0, projection, mode);
     let agent = match (&out.perceived, s.active_agent) {
         (None, _) => "-".to_owned(),
-        (Some(_), tracker_ipc::Agent::None) => "SA".to_owned(),
+        (Some(_), tracker_ipc::ActiveAgent::None) => "SA".to_owned(),
         (Some(_), a) => format!("{a:?}"),
     };
     let distance = match (&out.perceived, out.image_points) {
@@ -598,4 +598,24 @@ pub fn status_json(s: &Status) -> Value {
         "sample_age_ns": s.sample_age_ns,
         "safe_state": s.safe_state,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use nav_env::SubTask;
+    use tracker_ipc::ActiveAgent;
+
+    /// The status names the agent the TSM picked: its 0-based index in HM mode's plan (nav-env's
+    /// order) maps to the wire agent of the same name, and back.
+    #[test]
+    fn sub_task_indices_name_the_same_agents_on_the_wire() {
+        assert_eq!(SubTask::ALL.len(), ActiveAgent::SUB_TASKS.len());
+        for (i, sub) in SubTask::ALL.iter().enumerate() {
+            let wire = ActiveAgent::from_sub_task_index(i).expect("five agents");
+            assert_eq!(format!("{sub:?}"), format!("{wire:?}"), "index {i}");
+            assert_eq!(wire.sub_task_index(), Some(i));
+        }
+        assert_eq!(ActiveAgent::from_sub_task_index(SubTask::ALL.len()), None);
+        assert_eq!(ActiveAgent::None.sub_task_index(), None);
+    }
 }

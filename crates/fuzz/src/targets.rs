@@ -538,7 +538,7 @@ fn status_bytes() -> Vec<u8> {
     bytes_of(&encode_status(&tracker_ipc::Status {
         sequence: 11,
         step_time_ns: 1_700_000_000_000_000_000,
-        active_agent: tracker_ipc::Agent::A2L,
+        active_agent: tracker_ipc::ActiveAgent::A2L,
         sub_task_index: 1,
         mode: tracker_ipc::ControllerMode::Navigating,
         intermediate_target_mm: [12.0, -40.0],

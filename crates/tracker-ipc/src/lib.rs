@@ -30,6 +30,6 @@ pub use transport::{
     SubscriberStats, now_ns,
 };
 pub use values::{
-    Agent, CommandKind, ControllerMode, Device, DevicePoints, Field, Operator, Rejection, Source,
+    ActiveAgent, CommandKind, ControllerMode, Device, DevicePoints, Field, Operator, Rejection, Source,
     Status, TrackedTip,
 };

@@ -120,10 +120,14 @@ impl CommandKind {
     }
 }
 
-/// The HM-MARL agents (A1 femoral -> descending aorta, A2R/A2L -> right/left common carotid,
-/// A3R/A3L -> right/left internal carotid).
+/// Which HM-MARL agent is acting, as the controller's status reports it (A1 femoral ->
+/// descending aorta, A2R/A2L -> right/left common carotid, A3R/A3L -> right/left internal
+/// carotid). Not to be confused with `tsm::Agent`, the trait every controller of a sub-task
+/// implements: this is an identifier on the wire, 1-based with 0 for none, while the TSM names
+/// agents by their 0-based index in the plan (in HM mode the study's order A1, A2R, A2L, A3R,
+/// A3L); [`ActiveAgent::from_sub_task_index`] and [`ActiveAgent::sub_task_index`] convert.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Agent {
+pub enum ActiveAgent {
     /// No agent active (idle, paused, finished).
     None = 0,
     /// Femoral artery -> descending aorta.
@@ -138,7 +142,27 @@ pub enum Agent {
     A3L = 5,
 }
 
-impl Agent {
+impl ActiveAgent {
+    /// The five agents in the study's order: the TSM's 0-based agent index in HM mode.
+    pub const SUB_TASKS: [ActiveAgent; 5] = [
+        ActiveAgent::A1,
+        ActiveAgent::A2R,
+        ActiveAgent::A2L,
+        ActiveAgent::A3R,
+        ActiveAgent::A3L,
+    ];
+
+    /// The agent of a 0-based sub-task index (`tsm::Decision::agent` in HM mode); `None` (the
+    /// Rust option) for an index beyond the five.
+    pub fn from_sub_task_index(index: usize) -> Option<Self> {
+        Self::SUB_TASKS.get(index).copied()
+    }
+
+    /// The 0-based sub-task index of this agent; `None` for [`ActiveAgent::None`].
+    pub fn sub_task_index(self) -> Option<usize> {
+        Self::SUB_TASKS.iter().position(|&a| a == self)
+    }
+
     /// Decodes the wire integer.
     pub fn from_wire(value: u32) -> Option<Self> {
         match value {
@@ -259,7 +283,7 @@ pub struct Status {
     /// Step time, ns since the Unix epoch.
     pub step_time_ns: u64,
     /// Active agent.
-    pub active_agent: Agent,
+    pub active_agent: ActiveAgent,
     /// Index of the current sub-task in the route.
     pub sub_task_index: u32,
     /// What the controller is doing.
@@ -621,7 +645,7 @@ pub fn decode_status(status: &ControllerStatus) -> Result<Status, Rejection> {
     if status.step_time_ns == 0 {
         return Err(Rejection::MissingTime { field: Field::Time });
     }
-    let active_agent = Agent::from_wire(status.active_agent).ok_or(Rejection::InvalidEnum {
+    let active_agent = ActiveAgent::from_wire(status.active_agent).ok_or(Rejection::InvalidEnum {
         field: Field::ActiveAgent,
         value: status.active_agent,
     })?;
@@ -688,5 +712,24 @@ pub fn encode_status(status: &Status) -> ControllerStatus {
         sample_age_ns: status.sample_age_ns,
         safe_state: u8::from(status.safe_state),
         reserved_tail: [0; 7],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ActiveAgent;
+
+    /// The wire value is the 1-based sub-task index (0: none), as the message README states.
+    #[test]
+    fn sub_task_index_is_the_wire_value_minus_one() {
+        for i in 0..5 {
+            let a = ActiveAgent::from_sub_task_index(i).expect("five agents");
+            assert_eq!(a as u32, i as u32 + 1);
+            assert_eq!(ActiveAgent::from_wire(a as u32), Some(a));
+            assert_eq!(a.sub_task_index(), Some(i));
+        }
+        assert_eq!(ActiveAgent::from_sub_task_index(5), None);
+        assert_eq!(ActiveAgent::from_wire(0), Some(ActiveAgent::None));
+        assert_eq!(ActiveAgent::None.sub_task_index(), None);
     }
 }

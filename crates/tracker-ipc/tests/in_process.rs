@@ -12,7 +12,7 @@ use tracker_ipc::transport::{
 };
 use tracker_ipc::values::encode_tip;
 use tracker_ipc::{
-    Agent, CommandKind, ControllerMode, Delivery, Field, Operator, Rejection, Status, local, now_ns,
+    ActiveAgent, CommandKind, ControllerMode, Delivery, Field, Operator, Rejection, Status, local, now_ns,
 };
 
 const LONG: Duration = Duration::from_secs(5);
@@ -260,7 +260,7 @@ fn controller_status_round_trips() {
     let status = Status {
         sequence: 42,
         step_time_ns: now_ns(),
-        active_agent: Agent::A2L,
+        active_agent: ActiveAgent::A2L,
         sub_task_index: 1,
         mode: ControllerMode::Navigating,
         intermediate_target_mm: [55.0, 60.5],

@@ -7,7 +7,7 @@ use tracker_ipc::messages::{ControllerStatus, OperatorCommand, TipSample};
 use tracker_ipc::values::{
     decode_operator, decode_status, decode_tip, encode_operator, encode_status, encode_tip,
 };
-use tracker_ipc::{Agent, CommandKind, ControllerMode, Device, Field, Operator, Rejection, Status};
+use tracker_ipc::{ActiveAgent, CommandKind, ControllerMode, Device, Field, Operator, Rejection, Status};
 
 fn good() -> TipSample {
     encode_tip(&tip(7, 1_700_000_000_000_000_000))
@@ -291,7 +291,7 @@ fn good_status() -> ControllerStatus {
     encode_status(&Status {
         sequence: 1,
         step_time_ns: 5,
-        active_agent: Agent::A1,
+        active_agent: ActiveAgent::A1,
         sub_task_index: 0,
         mode: ControllerMode::Navigating,
         intermediate_target_mm: [1.0, 2.0],
