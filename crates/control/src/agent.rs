@@ -107,10 +107,7 @@ impl Agent for PolicyAgent {
     fn act(&mut self, observation: &[f32], action: &mut [f32; 4]) -> Result<(), AgentError> {
         self.policy
             .act(observation, action)
-            .map_err(|e| AgentError::Other {
-                agent: self.name.clone(),
-                message: e.to_string(),
-            })
+            .map_err(|e| AgentError::failed(self.name.as_str(), e))
     }
 }
 
@@ -125,9 +122,8 @@ impl Agent for Unused {
     }
     fn reset(&mut self) {}
     fn act(&mut self, _: &[f32], _: &mut [f32; 4]) -> Result<(), AgentError> {
-        Err(AgentError::Other {
+        Err(AgentError::NotLoaded {
             agent: self.0.to_owned(),
-            message: "this sub-task's agent was not loaded for this task".into(),
         })
     }
 }
@@ -210,7 +206,35 @@ mod tests {
     fn a_missing_file_names_the_agent_and_the_path() {
         let err = PolicyAgent::load(Path::new(SHIPPED), "A9").unwrap_err();
         assert!(err.to_string().contains("A9.safetensors"), "{err}");
+    }
+
+    #[test]
+    fn a_policy_failing_to_act_carries_its_error_as_the_source() {
+        use std::error::Error as _;
+        let mut a = PolicyAgent::new("A1", policy(18, 4, |_| {})).unwrap();
+        let err = a.act(&[0.0; 17], &mut [0.0; 4]).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "agent `A1`: observation has 17 values, the policy expects 18"
+        );
+        let source = err.source().expect("the policy's error is the source");
+        assert_eq!(
+            source.downcast_ref::<policy_runtime::ActError>(),
+            Some(&policy_runtime::ActError::ObservationLength {
+                expected: 18,
+                actual: 17
+            })
+        );
+    }
+
+    #[test]
+    fn an_unused_agent_asked_to_act_says_it_was_not_loaded() {
         let mut u = Unused("A2L");
-        assert!(u.act(&[0.0; 18], &mut [0.0; 4]).is_err());
+        assert_eq!(
+            u.act(&[0.0; 18], &mut [0.0; 4]).unwrap_err(),
+            AgentError::NotLoaded {
+                agent: "A2L".into()
+            }
+        );
     }
 }

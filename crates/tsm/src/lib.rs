@@ -19,7 +19,7 @@ mod graph;
 mod localise;
 mod machine;
 
-pub use agent::{Agent, AgentError, Hierarchy};
+pub use agent::{Agent, AgentError, AgentFailure, Hierarchy};
 pub use error::TsmError;
 pub use graph::{Node, NodeId, TreeGraph, TreePosition};
 pub use localise::{Localisation, Localiser, LocaliserConfig, Projection};
