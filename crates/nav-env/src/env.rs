@@ -182,9 +182,9 @@ impl World {
             .collect();
         let ins = tree.insertion();
         let network = TubeNetwork::new(branches, v3(&ins.point_mm), v3v(&ins.direction))
-            .map_err(|e| NavError::Simulator {
+            .map_err(|source| NavError::Network {
                 anatomy: anatomy.clone(),
-                message: e.to_string(),
+                source,
             })?
             .with_mouth_search(mouth_search);
         let bounds = ImageBounds::from_points(
@@ -617,9 +617,9 @@ impl NavEnv {
             let name = format!("{}-aug{seed}", base.tree.name());
             let tree = aug
                 .apply(&base.tree, name)
-                .map_err(|e| NavError::Simulator {
+                .map_err(|source| NavError::Augment {
                     anatomy: base.tree.name().to_owned(),
-                    message: e.to_string(),
+                    source: source.into(),
                 })?;
             Arc::new(World::new(tree, &o.carm, o.mouth_search)?)
         } else {
@@ -643,7 +643,7 @@ impl NavEnv {
         let start_node = match &spec.start {
             None => world.graph.insertion(),
             Some(p) => {
-                let node = node_of(&world.graph, p)?;
+                let node = node_of(&world, p)?;
                 let key = (
                     anatomy,
                     spec.task.stages()[0]
@@ -667,9 +667,9 @@ impl NavEnv {
                         s
                     }
                 };
-                sim.restore(&state).map_err(|e| NavError::Simulator {
+                sim.restore(&state).map_err(|source| NavError::Restore {
                     anatomy: world.tree.name().to_owned(),
-                    message: format!("restoring the start state: {e}"),
+                    source,
                 })?;
                 node
             }
@@ -678,7 +678,7 @@ impl NavEnv {
         let targets: Vec<Target> = spec
             .targets
             .iter()
-            .map(|p| node_of(&world.graph, p).and_then(|n| target_at(&world, n, p)))
+            .map(|p| node_of(&world, p).and_then(|n| target_at(&world, n, p)))
             .collect::<Result<_, _>>()?;
         let final_target = *targets.last().expect("every task has a stage");
         let hm_stages: Vec<Stage> = stage_tasks
@@ -1136,11 +1136,12 @@ fn follow_truth(
     }
 }
 
-fn node_of(graph: &TreeGraph, p: &RegionPoint) -> Result<NodeId, NavError> {
-    graph
+fn node_of(world: &World, p: &RegionPoint) -> Result<NodeId, NavError> {
+    world
+        .graph
         .node_at(&p.branch, p.arc_mm)
         .map_err(|source| NavError::Tree {
-            anatomy: String::new(),
+            anatomy: world.tree.name().to_owned(),
             source,
         })
 }

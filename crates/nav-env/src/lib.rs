@@ -8,7 +8,7 @@
 //!   observation is `control::Perception`).
 //! * [`reward`]: reward, target test and episode end conditions.
 //! * [`stats`] and [`metrics`]: SR with Wilson interval, PT, PR, wall force, paired t-tests.
-//! * [`env`]: episodes on rod-sim (`NavEnv::reset` / `step`), the tracking model, domain
+//! * [`env`](mod@env): episodes on rod-sim (`NavEnv::reset` / `step`), the tracking model, domain
 //!   randomisation, the vectorised [`VecEnv`].
 //! * [`render`]: the fluoroscopy view as an RGB image.
 //! * [`expert`]: the privileged scripted controller; [`eval`]: running evaluation episodes.
@@ -33,7 +33,7 @@ pub use env::{
     CArmProjection, EnvOptions, Mode, NavEnv, Randomisation, StepInfo, StepOutput, VecEnv,
     simulator_action,
 };
-pub use error::NavError;
+pub use error::{Boxed, NavError};
 pub use expert::{Expert, ExpertConfig, PrivilegedView};
 pub use metrics::{EpisodeRecord, TaskComparison, TaskSummary};
 pub use observation::{ImageBounds, OBSERVATION_LEN, ObservationBuilder};
