@@ -755,9 +755,12 @@ mod tests {
     }
 
     #[test]
-    fn only_a_bovine_lcca_has_an_enclosing_lumen() {
-        // The rules for an ostium inside another vessel's lumen change nothing on an anatomy
-        // without one: none of the eleven shipped anatomies (and no non-bovine arch) has one.
+    fn no_generated_ostium_lies_inside_another_lumen() {
+        // The rules for an ostium inside another vessel's lumen (imported anatomies can have
+        // one) change nothing where there is none: none of the eleven shipped anatomies, and
+        // since the generator's bovine fix (the LCCA leaves the trunk outside the aorta,
+        // vessel-tree README) no generated bovine arch either; before it, the bovine LCCA's
+        // ostium lay inside the arch and this test held the opposite for it.
         for preset in &PRESETS {
             let tree = generate_preset(preset).unwrap();
             for ica in ["rica", "lica"] {
@@ -772,14 +775,10 @@ mod tests {
             p.bovine = true;
             let tree = generate(&p).unwrap();
             let left = junctions(&tree, "lica");
-            // Target-first: LICA off the LCCA, LCCA off the BCT (inside the arch), BCT.
+            // Target-first: LICA off the LCCA, LCCA off the BCT, BCT.
             let names: Vec<&str> = left.iter().map(|(b, _)| b.as_str()).collect();
             assert_eq!(names[..3], ["lica", "lcca", "bct"], "{arch_type:?}");
-            assert_eq!(
-                left.iter().map(|(_, e)| *e).collect::<Vec<_>>()[..3],
-                [false, true, false],
-                "{arch_type:?}"
-            );
+            assert!(left.iter().all(|(_, e)| !e), "{arch_type:?}: {left:?}");
             assert!(junctions(&tree, "rica").iter().all(|(_, e)| !e));
         }
     }
