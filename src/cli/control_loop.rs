@@ -24,6 +24,7 @@ use tracker_ipc::{
 };
 use tsm::{Agent, Projection};
 
+use super::latency::Latencies;
 use super::record::{ERROR, Recorder, WARNING};
 
 /// `hm` or `sa`, as `--mode` and a recording's `/config` spell the agents' organisation.
@@ -65,8 +66,8 @@ pub struct LoopStats {
     pub holds: [u32; 5],
     /// Ticks the driver refused (queue full).
     pub queue_full: u32,
-    /// Controller tick latency of every tick, us.
-    pub latencies_us: Vec<f64>,
+    /// Controller tick latency of every tick.
+    pub latencies: Latencies,
     /// The period at which the controller left `Running` after having run.
     pub left_running_at: Option<u64>,
     /// The period at which M410 was sent.
@@ -172,9 +173,7 @@ impl ControlLoop {
         };
         let t0 = Instant::now();
         let out = self.controller.tick(&input);
-        self.stats
-            .latencies_us
-            .push(t0.elapsed().as_secs_f64() * 1e6);
+        self.stats.latencies.record(t0.elapsed());
         self.stats.ticks += 1;
         let running = matches!(out.state, State::Running(_));
         if self.was_running && !running && self.stats.left_running_at.is_none() {
@@ -532,8 +531,9 @@ pub fn status_of(
             // `SubTask::ALL`, which `ActiveAgent::SUB_TASKS` mirrors: a test holds it); a
             // single agent has no sub-task.
             let agent = match mode {
-                Mode::Hm => ActiveAgent::from_sub_task_index(p.decision.agent)
-                    .unwrap_or(ActiveAgent::None),
+                Mode::Hm => {
+                    ActiveAgent::from_sub_task_index(p.decision.agent).unwrap_or(ActiveAgent::None)
+                }
                 Mode::Sa => ActiveAgent::None,
             };
             let t = [t[0] as f32, t[1] as f32];

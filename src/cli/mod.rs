@@ -3,6 +3,7 @@
 pub mod assets;
 pub mod control_loop;
 pub mod eval;
+pub mod latency;
 pub mod policy;
 pub mod progress;
 pub mod record;

@@ -7,6 +7,8 @@ use anyhow::{Context, bail};
 use clap::Subcommand;
 use policy_runtime::{Policy, PolicyMetadata};
 
+use super::latency::Latencies;
+
 /// Arguments of `hmmarl policy`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -140,22 +142,17 @@ fn bench(file: &Path, steps: usize, seed: u64, json: bool) -> anyhow::Result<()>
     for t in 0..1000 {
         step(&mut policy, t).context("warm-up step")?;
     }
-    let mut per_step_ns = Vec::with_capacity(steps);
+    let mut per_step = Latencies::new();
     let total = Instant::now();
     for t in 0..steps {
         let start = Instant::now();
         step(&mut policy, t).context("timed step")?;
-        per_step_ns.push(start.elapsed().as_nanos() as f64);
+        per_step.record(start.elapsed());
     }
     let total_s = total.elapsed().as_secs_f64();
-    per_step_ns.sort_by(f64::total_cmp);
-    let quantile = |q: f64| per_step_ns[((per_step_ns.len() - 1) as f64 * q).round() as usize];
     let mean_us = total_s / steps as f64 * 1e6;
-    let (median_us, p99_us, min_us) = (
-        quantile(0.5) / 1e3,
-        quantile(0.99) / 1e3,
-        per_step_ns[0] / 1e3,
-    );
+    let [median_us, p99_us, _] = per_step.summary_us();
+    let min_us = per_step.min_us();
     if json {
         let report = serde_json::json!({
             "file": file.display().to_string(),

@@ -467,15 +467,6 @@ fn firmware_positions(handle: &gcode::transport::SimHandle, robot: &RobotModel) 
     })
 }
 
-fn percentiles(mut v: Vec<f64>) -> [f64; 3] {
-    if v.is_empty() {
-        return [f64::NAN; 3];
-    }
-    v.sort_by(f64::total_cmp);
-    let at = |p: f64| v[((p / 100.0) * (v.len() - 1) as f64).round() as usize];
-    [at(50.0), at(99.0), v[v.len() - 1]]
-}
-
 /// The controller of a rehearsal, a run and their replays: the episode's perception, the
 /// agents (each wrapped so that a fault injection can turn its action NaN), the calibration
 /// (tracker -> image; `None`: the virtual camera's inverse), the robot's limits, the dead-man
@@ -924,7 +915,7 @@ fn episode(
                 out.state,
                 info.decision.stage,
                 info.remaining_path_mm,
-                lp.stats.latencies_us.last().copied().unwrap_or(0.0),
+                lp.stats.latencies.last_us(),
             );
         }
         if period_out.done || interrupted() {
@@ -1010,7 +1001,7 @@ fn episode(
         ticks,
         holds: stats.holds,
         queue_full: stats.queue_full,
-        tick_us: percentiles(stats.latencies_us),
+        tick_us: stats.latencies.summary_us(),
         wall_s: t_start.elapsed().as_secs_f64(),
         left_running_at: stats.left_running_at,
         quick_stop_at,

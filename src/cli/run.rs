@@ -220,7 +220,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 "\r{} | tick {k:5} | {:?} | {agent} stage {stage} | to target {to_target} | tick {:5.0} us   ",
                 task.name(),
                 p.out.state,
-                lp.stats.latencies_us.last().copied().unwrap_or(0.0),
+                lp.stats.latencies.last_us(),
             );
             for n in &notes {
                 eprintln!("\n{n}");

@@ -10,8 +10,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::{Subcommand, ValueEnum};
-use hdrhistogram::Histogram;
 use serde_json::json;
+
+use super::latency::Latencies;
 use tracker_ipc::replay::parse_csv;
 use tracker_ipc::transport::{OperatorPublisher, TipPublisher, TipSubscriber};
 use tracker_ipc::{
@@ -261,23 +262,6 @@ fn tip_json(tip: &TrackedTip) -> serde_json::Value {
 
 /// Sample ages in nanoseconds, 1 ns to an hour (older ones count as an hour), to 3 significant
 /// digits: fixed memory however long `echo` runs.
-fn age_histogram() -> anyhow::Result<Histogram<u64>> {
-    Histogram::new_with_bounds(1, 3_600_000_000_000, 3).context("creating the age histogram")
-}
-
-/// Median, 99th percentile and maximum age in microseconds (NaN without samples).
-fn age_summary_us(ages_ns: &Histogram<u64>) -> [f64; 3] {
-    if ages_ns.is_empty() {
-        return [f64::NAN; 3];
-    }
-    let us = |ns: u64| ns as f64 / 1e3;
-    [
-        us(ages_ns.value_at_quantile(0.5)),
-        us(ages_ns.value_at_quantile(0.99)),
-        us(ages_ns.max()),
-    ]
-}
-
 fn echo(
     domain: &Domain,
     count: Option<u64>,
@@ -304,7 +288,7 @@ fn echo(
         ctrlc::set_handler(move || interrupted.store(true, std::sync::atomic::Ordering::SeqCst))
             .context("installing the SIGINT/SIGTERM handler")?;
     }
-    let mut ages_ns = age_histogram()?;
+    let mut ages = Latencies::new();
     let mut first_last: Option<(Instant, Instant)> = None;
     let mut was_stale = false;
     loop {
@@ -344,7 +328,7 @@ fn echo(
                 let t = Instant::now();
                 first_last = Some((first_last.map_or(t, |(f, _)| f), t));
                 let age_us = r.info.age.as_secs_f64() * 1e6;
-                ages_ns.saturating_record(u64::try_from(r.info.age.as_nanos()).unwrap_or(u64::MAX));
+                ages.record(r.info.age);
                 if json {
                     let mut v = tip_json(&r.value);
                     v["age_us"] = json!(age_us);
@@ -408,7 +392,7 @@ fn echo(
         }
     }
     let stats = sub.stats();
-    let [p50, p99, max] = age_summary_us(&ages_ns);
+    let [p50, p99, max] = ages.summary_us();
     let rate_hz = match first_last {
         Some((f, l)) if stats.received > 1 && l > f => {
             (stats.received - 1) as f64 / (l - f).as_secs_f64()
@@ -534,26 +518,4 @@ fn operator(
         kind.name()
     );
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn age_summary_is_within_three_digits_of_the_exact_order_statistics() {
-        let mut ages = age_histogram().unwrap();
-        assert!(age_summary_us(&ages).iter().all(|v| v.is_nan()));
-        // 1 us .. 1000 us: the median is 500 us, the 99th percentile 990 us, the maximum 1 ms.
-        for us in 1..=1000u64 {
-            ages.saturating_record(us * 1000);
-        }
-        let [p50, p99, max] = age_summary_us(&ages);
-        for (got, exact) in [(p50, 500.0), (p99, 990.0), (max, 1000.0)] {
-            assert!((got - exact).abs() <= exact * 1e-3, "{got} vs {exact}");
-        }
-        // An age beyond the hour counts as an hour instead of failing.
-        ages.saturating_record(u64::MAX);
-        assert!((age_summary_us(&ages)[2] - 3.6e9).abs() <= 3.6e6);
-    }
 }
