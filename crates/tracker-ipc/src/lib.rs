@@ -30,6 +30,6 @@ pub use transport::{
     SubscriberStats, now_ns,
 };
 pub use values::{
-    ActiveAgent, CommandKind, ControllerMode, Device, DevicePoints, Field, Operator, Rejection, Source,
-    Status, TrackedTip,
+    ActiveAgent, CommandKind, ControllerMode, Device, DevicePoints, Field, Operator, Rejection,
+    Source, Status, TrackedTip,
 };

@@ -645,10 +645,11 @@ pub fn decode_status(status: &ControllerStatus) -> Result<Status, Rejection> {
     if status.step_time_ns == 0 {
         return Err(Rejection::MissingTime { field: Field::Time });
     }
-    let active_agent = ActiveAgent::from_wire(status.active_agent).ok_or(Rejection::InvalidEnum {
-        field: Field::ActiveAgent,
-        value: status.active_agent,
-    })?;
+    let active_agent =
+        ActiveAgent::from_wire(status.active_agent).ok_or(Rejection::InvalidEnum {
+            field: Field::ActiveAgent,
+            value: status.active_agent,
+        })?;
     let mode = ControllerMode::from_wire(status.mode).ok_or(Rejection::InvalidEnum {
         field: Field::Mode,
         value: status.mode,

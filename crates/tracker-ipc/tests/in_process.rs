@@ -12,7 +12,8 @@ use tracker_ipc::transport::{
 };
 use tracker_ipc::values::encode_tip;
 use tracker_ipc::{
-    ActiveAgent, CommandKind, ControllerMode, Delivery, Field, Operator, Rejection, Status, local, now_ns,
+    ActiveAgent, CommandKind, ControllerMode, Delivery, Field, Operator, Rejection, Status, local,
+    now_ns,
 };
 
 const LONG: Duration = Duration::from_secs(5);

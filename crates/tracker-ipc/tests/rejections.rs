@@ -7,7 +7,9 @@ use tracker_ipc::messages::{ControllerStatus, OperatorCommand, TipSample};
 use tracker_ipc::values::{
     decode_operator, decode_status, decode_tip, encode_operator, encode_status, encode_tip,
 };
-use tracker_ipc::{ActiveAgent, CommandKind, ControllerMode, Device, Field, Operator, Rejection, Status};
+use tracker_ipc::{
+    ActiveAgent, CommandKind, ControllerMode, Device, Field, Operator, Rejection, Status,
+};
 
 fn good() -> TipSample {
     encode_tip(&tip(7, 1_700_000_000_000_000_000))
