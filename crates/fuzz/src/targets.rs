@@ -142,6 +142,22 @@ pub fn all() -> Vec<Target> {
             ],
         },
         Target {
+            name: "host_link_replies",
+            seeds: || vec![firmware_replies().into_bytes()],
+            run: host_link_replies,
+            dictionary: &[
+                "ok",
+                "ok N",
+                "Resend: ",
+                "Error:",
+                "busy: processing",
+                "echo:",
+                "X:",
+                "Count",
+                "\n",
+            ],
+        },
+        Target {
             name: "ipc_tip_sample",
             seeds: || vec![tip_bytes()],
             run: ipc_tip_sample,
@@ -454,6 +470,100 @@ fn firmware_host_lines(data: &[u8]) -> Result<Verdict, String> {
     // "Accepted": the board executed something (a line with a bad checksum or number is
     // refused and asked again, as on the real board).
     Ok(if executed > 0 {
+        Verdict::Accepted
+    } else {
+        Verdict::Rejected
+    })
+}
+
+/// What a board answers to a handshake and a few moves (the seed of `host_link_replies`).
+fn firmware_replies() -> String {
+    [
+        "start\n",
+        "ok\n",
+        "FIRMWARE_NAME:Marlin 2.1.2.5 (Dec 20 2026) SOURCE_CODE_URL:github.com/MarlinFirmware/Marlin PROTOCOL_VERSION:1.0 MACHINE_TYPE:hmmarl EXTRUDER_COUNT:0\n",
+        "ok\n",
+        "Error:checksum mismatch, Last Line: 1\n",
+        "Resend: 2\n",
+        "ok\n",
+        "busy: processing\n",
+        "ok\n",
+        "X:1.0000 Y:1.0000 Z:0.0000 A:0.0000 B:0.0000 Count X:1600 Y:1600 Z:0 A:0 B:0\n",
+        "ok\n",
+    ]
+    .concat()
+}
+
+/// The host's line protocol fed arbitrary firmware bytes (in serial-sized pieces, 5 ms apart)
+/// while it has lines to send: it must never panic, and everything it writes must be a line
+/// the written protocol allows (a numbered line with its right checksum, or the unnumbered
+/// quick or emergency stop), with its counters consistent.
+fn host_link_replies(data: &[u8]) -> Result<Verdict, String> {
+    use gcode::protocol::{Marlin, checksum};
+    use gcode::{DriverConfig, HostLink};
+    use std::time::Duration;
+    let mut link = HostLink::new(Box::new(Marlin), &DriverConfig::default(), Duration::ZERO);
+    link.reset_line_numbers(Duration::ZERO);
+    let lines: Vec<String> = [
+        "M115",
+        "G91",
+        "G1 X1.0000 Y1.0000 F600",
+        "M114",
+        "G1 X-1.0000 F600",
+    ]
+    .iter()
+    .map(|l| (*l).to_owned())
+    .collect();
+    let queued = lines.len() as u64;
+    link.queue_lines(lines, Duration::ZERO);
+    let mut written = Vec::new();
+    let mut now = Duration::ZERO;
+    for part in data.chunks(37) {
+        now += Duration::from_millis(5);
+        link.receive(part, now);
+        link.poll(now);
+        written.extend(link.take_output());
+        let _ = link.take_events();
+    }
+    // "Accepted": the replies moved the link on (acknowledged lines) without failing it.
+    let before = link.status();
+    let accepted = before.stats.oks > 0 && before.failure.is_none();
+    // Past every timeout: the link re-sends or fails, and says so in its bytes.
+    for _ in 0..3 {
+        now += Duration::from_secs(5);
+        link.poll(now);
+        written.extend(link.take_output());
+    }
+    let text = String::from_utf8(written).map_err(|_| "the host wrote bytes that are not UTF-8")?;
+    for line in text.split_terminator('\n') {
+        if line.starts_with('N') {
+            let (body, sum) = line
+                .rsplit_once('*')
+                .ok_or_else(|| format!("a numbered line without a checksum: {line:?}"))?;
+            let sum: u8 = sum
+                .parse()
+                .map_err(|_| format!("a checksum that is not a byte: {line:?}"))?;
+            if checksum(body.as_bytes()) != sum {
+                return Err(format!("a wrong checksum: {line:?}"));
+            }
+        } else if line != "M410" && line != "M112" {
+            return Err(format!("an unframed line: {line:?}"));
+        }
+    }
+    let s = link.status();
+    if s.requested_lines != queued || s.received_lines > s.requested_lines {
+        return Err(format!(
+            "{} lines requested, {} numbered, of {queued} queued",
+            s.requested_lines, s.received_lines
+        ));
+    }
+    if s.confirmed_line.is_some_and(|c| c >= s.next_line) {
+        return Err(format!(
+            "line {:?} confirmed but the next to assign is {}",
+            s.confirmed_line, s.next_line
+        ));
+    }
+    Ok(if accepted {
         Verdict::Accepted
     } else {
         Verdict::Rejected
