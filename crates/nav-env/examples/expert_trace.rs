@@ -1,5 +1,6 @@
 //! Prints one expert-driven episode step by step (a diagnostic for tuning the expert):
-//! `cargo run --release -p nav-env --example expert_trace -- TASK ANATOMY.json [SEED] [--hm]`.
+//! `cargo run --release -p nav-env --example expert_trace -- TASK ANATOMY.json [SEED] [--hm]
+//! [--compliant]` (`--compliant`: the compliant arterial wall, as `hmmarl eval --compliant-walls`).
 
 use nav_env::{EnvOptions, Expert, Mode, NavEnv, Task};
 use rod_sim::DeviceId;
@@ -18,6 +19,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let tree = vessel_tree::VesselTree::load(anatomy)?;
     let mut options = EnvOptions::evaluation();
     options.mode = Mode::Hm;
+    if args.iter().any(|a| a == "--compliant") {
+        options.devices.wall = rod_sim::WallModel::arterial();
+    }
     let mut env = NavEnv::new(tree, options.clone())?;
     let mut expert = Expert::new(options.expert);
     env.reset(task, seed)?;
