@@ -34,7 +34,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::error::TreeError;
-use crate::generator::cumulative;
+use crate::generator::{cumulative, segment_at};
 use crate::model::{Branch, Insertion, Region, VesselTree};
 
 /// Ranges of the random augmentation.
@@ -201,16 +201,7 @@ pub(crate) fn map_arclength(old: &[Point3<f64>], new: &[Point3<f64>], s: f64) ->
     let cum_new = cumulative(new);
     let n = old.len();
     let s = s.clamp(0.0, cum_old[n - 1]);
-    let mut j = 0;
-    while j + 2 < n && cum_old[j + 1] < s {
-        j += 1;
-    }
-    let ds = cum_old[j + 1] - cum_old[j];
-    let f = if ds > 0.0 {
-        ((s - cum_old[j]) / ds).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
+    let (j, f) = segment_at(&cum_old, s, 0);
     (cum_new[j] + f * (cum_new[j + 1] - cum_new[j])).min(cum_new[n - 1])
 }
 

@@ -82,20 +82,30 @@ pub(crate) fn resample(dense: &[Point3<f64>], spacing_mm: f64) -> Vec<Point3<f64
     let mut j = 0;
     for i in 0..=segments {
         let s = length * (i as f64 / segments as f64);
-        while j + 2 < cum.len() && cum[j + 1] < s {
-            j += 1;
-        }
-        let ds = cum[j + 1] - cum[j];
-        let f = if ds > 0.0 {
-            ((s - cum[j]) / ds).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
+        let (k, f) = segment_at(&cum, s, j);
+        j = k;
         out.push(dense[j] + (dense[j + 1] - dense[j]) * f);
     }
     out[0] = dense[0];
     out[segments] = dense[dense.len() - 1];
     out
+}
+
+/// The segment `j` holding arc length `s` on a polyline with cumulative lengths `cum` (the first
+/// whose end reaches `s`, searched from `from`; the last segment beyond the end) and the fraction
+/// of the way along it, in [0, 1] (0 on a zero-length segment).
+pub(crate) fn segment_at(cum: &[f64], s: f64, from: usize) -> (usize, f64) {
+    let mut j = from;
+    while j + 2 < cum.len() && cum[j + 1] < s {
+        j += 1;
+    }
+    let ds = cum[j + 1] - cum[j];
+    let f = if ds > 0.0 {
+        ((s - cum[j]) / ds).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (j, f)
 }
 
 /// Cumulative arc length at each point (mm), starting at 0.
@@ -123,16 +133,7 @@ pub(crate) fn point_and_tangent(
 ) -> (Point3<f64>, Vector3<f64>) {
     let n = points.len();
     let s = s.clamp(0.0, cum[n - 1]);
-    let mut j = 0;
-    while j + 2 < n && cum[j + 1] < s {
-        j += 1;
-    }
-    let ds = cum[j + 1] - cum[j];
-    let f = if ds > 0.0 {
-        ((s - cum[j]) / ds).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
+    let (j, f) = segment_at(cum, s, 0);
     let seg = points[j + 1] - points[j];
     (points[j] + seg * f, seg.normalize())
 }
