@@ -373,9 +373,9 @@ pub struct NavEnv {
     options: EnvOptions,
     /// The anatomies (unaugmented), in the order given.
     bases: Vec<Arc<World>>,
-    /// Start states by (anatomy index, start region, point index), valid while physics is not
-    /// randomised.
-    start_cache: BTreeMap<(usize, String, usize), SimState>,
+    /// Start states by (anatomy index, start region (`None`: the insertion), point index), valid
+    /// while physics is not randomised.
+    start_cache: BTreeMap<(usize, Option<String>, usize), SimState>,
     episode: Option<Episode>,
 }
 
@@ -646,10 +646,7 @@ impl NavEnv {
                 let node = node_of(&world, p)?;
                 let key = (
                     anatomy,
-                    spec.task.stages()[0]
-                        .start_region()
-                        .unwrap_or("")
-                        .to_owned(),
+                    spec.task.stages()[0].start_region().map(str::to_owned),
                     p.index,
                 );
                 let cached = if r.physics_is_fixed() {
