@@ -34,7 +34,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::error::TreeError;
-use crate::generator::{cumulative, segment_at};
+use crate::geom::{cumulative, segment_at};
 use crate::model::{Branch, Insertion, Region, VesselTree};
 
 /// Ranges of the random augmentation.

@@ -371,7 +371,8 @@ pub enum QueryError {
 }
 
 /// Why an anatomy named on a command line or in a configuration could not be had
-/// ([`crate::VesselTree::resolve`]).
+/// ([`crate::VesselTree::resolve`]). Feature `tools` (a preset name needs the generator).
+#[cfg(feature = "tools")]
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ResolveError {

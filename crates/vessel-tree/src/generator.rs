@@ -66,7 +66,7 @@ mod tortuosity;
 pub mod heldout;
 
 pub use arch::BOVINE_LCCA_MAX_MM;
-pub(crate) use curve::{cumulative, point_and_tangent, polyline_length, round_um, segment_at};
+pub(crate) use curve::{cumulative, point_and_tangent, polyline_length, round_um};
 pub use presets::{PRESETS, Preset, find_preset};
 pub use regions::{default_insertion, standard_regions};
 

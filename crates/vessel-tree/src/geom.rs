@@ -82,6 +82,50 @@ pub(crate) fn transport(v: &Vector3<f64>, from: &Vector3<f64>, to: &Vector3<f64>
     v * cos + k.cross(v) * sin + k * (k.dot(v) * (1.0 - cos))
 }
 
+// Polyline arc-length kernels: shared by the augmentation, the statistics and the generator.
+
+/// The segment `j` holding arc length `s` on a polyline with cumulative lengths `cum` (the first
+/// whose end reaches `s`, searched from `from`; the last segment beyond the end) and the fraction
+/// of the way along it, in [0, 1] (0 on a zero-length segment).
+pub(crate) fn segment_at(cum: &[f64], s: f64, from: usize) -> (usize, f64) {
+    let mut j = from;
+    while j + 2 < cum.len() && cum[j + 1] < s {
+        j += 1;
+    }
+    let ds = cum[j + 1] - cum[j];
+    let f = if ds > 0.0 {
+        ((s - cum[j]) / ds).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (j, f)
+}
+
+/// Cumulative arc length at each point (mm), starting at 0.
+pub(crate) fn cumulative(points: &[Point3<f64>]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(points.len());
+    let mut s = 0.0;
+    out.push(0.0);
+    for w in points.windows(2) {
+        s += (w[1] - w[0]).norm();
+        out.push(s);
+    }
+    out
+}
+
+/// Point and unit tangent (towards increasing arc length) at arc length `s` (clamped).
+pub(crate) fn point_and_tangent(
+    points: &[Point3<f64>],
+    cum: &[f64],
+    s: f64,
+) -> (Point3<f64>, Vector3<f64>) {
+    let n = points.len();
+    let s = s.clamp(0.0, cum[n - 1]);
+    let (j, f) = segment_at(cum, s, 0);
+    let seg = points[j + 1] - points[j];
+    (points[j] + seg * f, seg.normalize())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -11,7 +11,9 @@ use std::path::Path;
 use nalgebra::{Point3, Vector3};
 use serde::Deserialize;
 
-use crate::error::{FileError, FileErrorKind, ResolveError, path_name};
+#[cfg(feature = "tools")]
+use crate::error::ResolveError;
+use crate::error::{FileError, FileErrorKind, path_name};
 use crate::model::{ArchType, Branch, Insertion, Region, VesselTree};
 
 /// Value of the top-level `format` field.
@@ -180,7 +182,9 @@ impl VesselTree {
     /// file), or otherwise a generator preset (`patient-01` .. `patient-10`, `phantom`), generated
     /// (identical, bit for bit, to the file of that name shipped in `assets/vessels/`, which is
     /// regenerated from the preset; see its README). How the CLI, the Python environments and the
-    /// tools turn an `--anatomy` argument into a tree.
+    /// tools turn an `--anatomy` argument into a tree. Feature `tools` (presets need the
+    /// generator).
+    #[cfg(feature = "tools")]
     pub fn resolve(spec: &str) -> Result<VesselTree, ResolveError> {
         let path = Path::new(spec);
         if spec.ends_with(".json") || path.is_file() {

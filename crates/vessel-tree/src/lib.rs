@@ -22,17 +22,27 @@ pub mod query;
 mod region;
 mod tree;
 
-// Anatomy creation and tools (generator, augmentation, 3D Slicer import, scan fusion, statistics,
-// meshing, plotting).
+// Pure anatomy transforms and measurements, used by the tasks (augmentation) and the tables
+// (statistics): no dependencies beyond the core's.
 pub mod augment;
-pub mod fuse;
-pub mod generator;
-pub mod mesh;
-pub mod plot;
-pub mod slicer;
 pub mod stats;
 
-pub use error::{FileError, FileErrorKind, QueryError, ResolveError, TreeError};
+// The tools (feature `tools`, on by default): anatomy creation, import and output. Gated so that
+// the simulator and the task selection, which only query trees, build without PNG and font code.
+#[cfg(feature = "tools")]
+pub mod fuse;
+#[cfg(feature = "tools")]
+pub mod generator;
+#[cfg(feature = "tools")]
+pub mod mesh;
+#[cfg(feature = "tools")]
+pub mod plot;
+#[cfg(feature = "tools")]
+pub mod slicer;
+
+pub use error::{FileError, FileErrorKind, QueryError, TreeError};
+#[cfg(feature = "tools")]
+pub use error::ResolveError;
 pub use frame::Frame;
 pub use model::{ArchType, Branch, BranchId, Insertion, Region, TreeParts, VesselTree};
 pub use path::TreeLocation;

@@ -38,7 +38,7 @@ use std::collections::BTreeMap;
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
-use crate::generator::{cumulative, point_and_tangent};
+use crate::geom::{cumulative, point_and_tangent};
 use crate::model::{ArchType, Branch, VesselTree, names, regions};
 use crate::path::TreeLocation;
 

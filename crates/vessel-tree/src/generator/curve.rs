@@ -1,7 +1,11 @@
 //! Polyline and spline primitives: centripetal Catmull-Rom sampling, uniform resampling, arc
-//! length, interpolation and the 1 um rounding of the written files.
+//! length, interpolation and the 1 um rounding of the written files. The arc-length kernels
+//! (`cumulative`, `segment_at`, `point_and_tangent`) live in the core (`crate::geom`), which the
+//! augmentation and the statistics share without the tools.
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::Point3;
+
+pub(crate) use crate::geom::{cumulative, point_and_tangent, segment_at};
 
 /// A dense curve plus where its control points are (`spp` samples per segment, control point
 /// `i` at index `(i - offset) * spp`).
@@ -91,51 +95,9 @@ pub(crate) fn resample(dense: &[Point3<f64>], spacing_mm: f64) -> Vec<Point3<f64
     out
 }
 
-/// The segment `j` holding arc length `s` on a polyline with cumulative lengths `cum` (the first
-/// whose end reaches `s`, searched from `from`; the last segment beyond the end) and the fraction
-/// of the way along it, in [0, 1] (0 on a zero-length segment).
-pub(crate) fn segment_at(cum: &[f64], s: f64, from: usize) -> (usize, f64) {
-    let mut j = from;
-    while j + 2 < cum.len() && cum[j + 1] < s {
-        j += 1;
-    }
-    let ds = cum[j + 1] - cum[j];
-    let f = if ds > 0.0 {
-        ((s - cum[j]) / ds).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (j, f)
-}
-
-/// Cumulative arc length at each point (mm), starting at 0.
-pub(crate) fn cumulative(points: &[Point3<f64>]) -> Vec<f64> {
-    let mut out = Vec::with_capacity(points.len());
-    let mut s = 0.0;
-    out.push(0.0);
-    for w in points.windows(2) {
-        s += (w[1] - w[0]).norm();
-        out.push(s);
-    }
-    out
-}
-
 /// Length of a polyline, mm.
 pub(crate) fn polyline_length(points: &[Point3<f64>]) -> f64 {
     points.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
-}
-
-/// Point and unit tangent (towards increasing arc length) at arc length `s` (clamped).
-pub(crate) fn point_and_tangent(
-    points: &[Point3<f64>],
-    cum: &[f64],
-    s: f64,
-) -> (Point3<f64>, Vector3<f64>) {
-    let n = points.len();
-    let s = s.clamp(0.0, cum[n - 1]);
-    let (j, f) = segment_at(cum, s, 0);
-    let seg = points[j + 1] - points[j];
-    (points[j] + seg * f, seg.normalize())
 }
 
 /// Arc length of the polyline point nearest to `p` (vertex or segment interior).
