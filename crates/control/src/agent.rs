@@ -21,14 +21,62 @@ pub enum AgentLoadError {
     #[error(transparent)]
     Load(#[from] policy_runtime::LoadError),
     /// The policy was made for another pipeline.
-    #[error("policy file {} (agent {name}) does not fit the pipeline: {message}", path.display())]
+    #[error("policy file {} (agent {name}) does not fit the pipeline: {source}", path.display())]
     Mismatch {
         /// Agent name.
         name: String,
         /// The file.
         path: PathBuf,
         /// What does not fit.
-        message: String,
+        #[source]
+        source: PipelineMismatch,
+    },
+}
+
+/// How a policy's metadata do not fit the pipeline ([`PolicyAgent::new`]).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum PipelineMismatch {
+    /// The policy reads another number of observation values.
+    #[error("observation of {actual} values, the pipeline builds {expected}")]
+    ObservationLength {
+        /// The policy's `obs_size`.
+        actual: usize,
+        /// [`OBSERVATION_LEN`].
+        expected: usize,
+    },
+    /// The policy writes another number of action values.
+    #[error("action of {actual} values, the devices take {expected}")]
+    ActionLength {
+        /// The policy's `action_size`.
+        actual: usize,
+        /// [`ACTION_DIM`].
+        expected: usize,
+    },
+    /// The policy's actions are not squashed, so they have no bound.
+    #[error(
+        "action_squash = {:?}: actions must be bounded to [-1, 1] (tanh)",
+        .squash.name()
+    )]
+    Unbounded {
+        /// The policy's squash.
+        squash: Squash,
+    },
+    /// A squashed action component can leave `[-1, 1]` (`|offset| + |scale| > 1`).
+    #[error(
+        "action {index} spans [{low}, {high}] (action_scale {scale}, action_offset {offset}): \
+         the pipeline's actions lie in [-1, 1]"
+    )]
+    ActionSpan {
+        /// The component.
+        index: usize,
+        /// Its least value, `offset - |scale|`.
+        low: f32,
+        /// Its greatest value, `offset + |scale|`.
+        high: f32,
+        /// Its `action_scale`.
+        scale: f32,
+        /// Its `action_offset`.
+        offset: f32,
     },
 }
 
@@ -44,10 +92,10 @@ impl PolicyAgent {
     pub fn load(dir: &Path, name: &str) -> Result<Self, AgentLoadError> {
         let path = dir.join(format!("{name}.safetensors"));
         let policy = Policy::from_path(&path)?;
-        Self::new(name, policy).map_err(|message| AgentLoadError::Mismatch {
+        Self::new(name, policy).map_err(|source| AgentLoadError::Mismatch {
             name: name.to_owned(),
             path,
-            message,
+            source,
         })
     }
 
@@ -55,34 +103,36 @@ impl PolicyAgent {
     /// [`OBSERVATION_LEN`] values, an action of [`ACTION_DIM`], and every action component
     /// confined to `[-1, 1]` (with the tanh squash, `|offset| + |scale| <= 1`; an unsquashed
     /// mean has no bound and is refused).
-    pub fn new(name: &str, policy: Policy) -> Result<Self, String> {
+    pub fn new(name: &str, policy: Policy) -> Result<Self, PipelineMismatch> {
         let m = policy.metadata();
         if m.obs_size != OBSERVATION_LEN {
-            return Err(format!(
-                "observation of {} values, the pipeline builds {OBSERVATION_LEN}",
-                m.obs_size
-            ));
+            return Err(PipelineMismatch::ObservationLength {
+                actual: m.obs_size,
+                expected: OBSERVATION_LEN,
+            });
         }
         if m.action_size != ACTION_DIM {
-            return Err(format!(
-                "action of {} values, the devices take {ACTION_DIM}",
-                m.action_size
-            ));
+            return Err(PipelineMismatch::ActionLength {
+                actual: m.action_size,
+                expected: ACTION_DIM,
+            });
         }
         if m.action_squash != Squash::Tanh {
-            return Err(format!(
-                "action_squash = {:?}: actions must be bounded to [-1, 1] (tanh)",
-                m.action_squash.name()
-            ));
+            return Err(PipelineMismatch::Unbounded {
+                squash: m.action_squash,
+            });
         }
-        for (i, (s, o)) in m.action_scale.iter().zip(&m.action_offset).enumerate() {
+        for (index, (&scale, &offset)) in m.action_scale.iter().zip(&m.action_offset).enumerate() {
             // Computed as the runtime computes the extreme action, in f32.
-            let (hi, lo) = (*o + s.abs(), *o - s.abs());
-            if !(hi <= 1.0 && lo >= -1.0) {
-                return Err(format!(
-                    "action {i} spans [{lo}, {hi}] (action_scale {s}, action_offset {o}): \
-                     the pipeline's actions lie in [-1, 1]"
-                ));
+            let (high, low) = (offset + scale.abs(), offset - scale.abs());
+            if !(high <= 1.0 && low >= -1.0) {
+                return Err(PipelineMismatch::ActionSpan {
+                    index,
+                    low,
+                    high,
+                    scale,
+                    offset,
+                });
             }
         }
         Ok(Self {
@@ -140,6 +190,11 @@ mod tests {
 
     /// A small valid policy (LSTM 2, MLP 3) of the given sizes, its metadata edited by `edit`.
     fn policy(obs: usize, act: usize, edit: impl Fn(&mut PolicyMetadata)) -> Policy {
+        Policy::from_bytes(&encoded(obs, act, edit)).unwrap()
+    }
+
+    /// [`policy`]'s safetensors file.
+    fn encoded(obs: usize, act: usize, edit: impl Fn(&mut PolicyMetadata)) -> Vec<u8> {
         let mut m = PolicyMetadata {
             obs_size: obs,
             action_size: act,
@@ -175,7 +230,7 @@ mod tests {
             t("log_std.weight", &[act, 3]),
             t("log_std.bias", &[act]),
         ];
-        Policy::from_bytes(&policy_runtime::encode(&m.to_map(), &tensors)).unwrap()
+        policy_runtime::encode(&m.to_map(), &tensors)
     }
 
     #[test]
@@ -191,15 +246,86 @@ mod tests {
         let fits = PolicyAgent::new("A1", policy(18, 4, |_| {}));
         assert!(fits.is_ok());
         let err = PolicyAgent::new("A1", policy(17, 4, |_| {})).unwrap_err();
-        assert!(err.contains("observation of 17 values"), "{err}");
+        assert_eq!(
+            err,
+            PipelineMismatch::ObservationLength {
+                actual: 17,
+                expected: 18
+            }
+        );
+        assert_eq!(
+            err.to_string(),
+            "observation of 17 values, the pipeline builds 18"
+        );
         let err = PolicyAgent::new("A1", policy(18, 3, |_| {})).unwrap_err();
-        assert!(err.contains("action of 3 values"), "{err}");
+        assert_eq!(
+            err,
+            PipelineMismatch::ActionLength {
+                actual: 3,
+                expected: 4
+            }
+        );
         let err = PolicyAgent::new("A1", policy(18, 4, |m| m.action_offset[2] = 0.5)).unwrap_err();
-        assert!(err.contains("action 2 spans [-0.5, 1.5]"), "{err}");
+        assert_eq!(
+            err,
+            PipelineMismatch::ActionSpan {
+                index: 2,
+                low: -0.5,
+                high: 1.5,
+                scale: 1.0,
+                offset: 0.5
+            }
+        );
+        assert!(
+            err.to_string().starts_with("action 2 spans [-0.5, 1.5]"),
+            "{err}"
+        );
         let err = PolicyAgent::new("A1", policy(18, 4, |m| m.action_scale[1] = -1.25)).unwrap_err();
-        assert!(err.contains("action 1 spans"), "{err}");
+        assert!(
+            matches!(err, PipelineMismatch::ActionSpan { index: 1, scale, .. } if scale == -1.25),
+            "{err:?}"
+        );
         let none = policy(18, 4, |m| m.action_squash = Squash::None);
-        assert!(PolicyAgent::new("A1", none).unwrap_err().contains("tanh"));
+        let err = PolicyAgent::new("A1", none).unwrap_err();
+        assert_eq!(
+            err,
+            PipelineMismatch::Unbounded {
+                squash: Squash::None
+            }
+        );
+        assert!(err.to_string().contains("tanh"), "{err}");
+    }
+
+    #[test]
+    fn a_mismatching_file_carries_the_mismatch_as_its_source() {
+        use std::error::Error as _;
+        let dir = std::env::temp_dir().join(format!("control-agent-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // A well-formed policy file made for 17 observation values.
+        std::fs::write(dir.join("A3L.safetensors"), encoded(17, 4, |_| {})).unwrap();
+        let err = PolicyAgent::load(&dir, "A3L").unwrap_err();
+        std::fs::remove_dir_all(&dir).unwrap();
+        let source = err.source().expect("the mismatch is the source");
+        assert_eq!(
+            source.downcast_ref::<PipelineMismatch>(),
+            Some(&PipelineMismatch::ObservationLength {
+                actual: 17,
+                expected: 18
+            })
+        );
+        let AgentLoadError::Mismatch { name, path, .. } = &err else {
+            panic!("{err:?}")
+        };
+        assert_eq!(name, "A3L");
+        assert_eq!(path, &dir.join("A3L.safetensors"));
+        assert_eq!(
+            err.to_string(),
+            format!(
+                "policy file {} (agent A3L) does not fit the pipeline: \
+                 observation of 17 values, the pipeline builds 18",
+                path.display()
+            )
+        );
     }
 
     #[test]

@@ -19,7 +19,7 @@ pub mod safety;
 pub mod scaling;
 pub mod tick;
 
-pub use agent::{AgentLoadError, PolicyAgent, Unused};
+pub use agent::{AgentLoadError, PipelineMismatch, PolicyAgent, Unused};
 pub use autonomy::{Autonomy, Command, Ending, Event, Fault, Motion, PauseReason, Rejected, State};
 pub use calibration::{Calibration, CalibrationError, Correspondence, FitReport};
 pub use command::{CommandStage, Commanded, DeviceCommand, HoldCause, StageInput};
