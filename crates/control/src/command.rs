@@ -90,6 +90,11 @@ pub struct CommandStage {
 /// soft limits, so a carriage never lands exactly on one): a retraction on the robot must end.
 const RETRACTED_MM: f64 = 0.05;
 
+/// The retraction speed given to [`CommandStage::new`] (mm/s) is not a positive number.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("retract speed {0} mm/s: expected a positive number")]
+pub struct InvalidRetractSpeed(pub f64);
+
 impl CommandStage {
     /// A stage scaling actions by `scale`, filtering with `filter`, retracting at
     /// `retract_speed_mm_s` (> 0) on both translations.
@@ -97,11 +102,9 @@ impl CommandStage {
         scale: ActionScale,
         filter: SafetyFilter,
         retract_speed_mm_s: f64,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, InvalidRetractSpeed> {
         if !(retract_speed_mm_s.is_finite() && retract_speed_mm_s > 0.0) {
-            return Err(format!(
-                "retract speed {retract_speed_mm_s} mm/s: expected a positive number"
-            ));
+            return Err(InvalidRetractSpeed(retract_speed_mm_s));
         }
         Ok(Self {
             scale,
@@ -229,6 +232,21 @@ mod tests {
             action,
             position: [300.0, 0.0, 300.0, 0.0],
             dt_s: DT,
+        }
+    }
+
+    #[test]
+    fn a_retract_speed_that_is_not_positive_is_refused() {
+        let s = stage();
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let err =
+                CommandStage::new(s.scale, SafetyFilter::new(*s.filter.limits()).unwrap(), bad)
+                    .unwrap_err();
+            assert_eq!(err.0.to_bits(), bad.to_bits());
+            assert_eq!(
+                err.to_string(),
+                format!("retract speed {bad} mm/s: expected a positive number")
+            );
         }
     }
 

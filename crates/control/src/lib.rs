@@ -22,11 +22,14 @@ pub mod tick;
 pub use agent::{AgentLoadError, PipelineMismatch, PolicyAgent, Unused};
 pub use autonomy::{Autonomy, Command, Ending, Event, Fault, Motion, PauseReason, Rejected, State};
 pub use calibration::{Calibration, CalibrationError, Correspondence, FitReport};
-pub use command::{CommandStage, Commanded, DeviceCommand, HoldCause, StageInput};
+pub use command::{
+    CommandStage, Commanded, DeviceCommand, HoldCause, InvalidRetractSpeed, StageInput,
+};
 pub use gate::{FrameInfo, Gate, HoldReason, TrackerGate};
 pub use perception::{Perceived, Perception};
 pub use safety::{
-    FilterInput, FilterOutcome, Infeasible, OperatorBound, SafetyFilter, SafetyLimits,
+    FilterError, FilterInput, FilterOutcome, Infeasible, InvalidLimit, OperatorBound, SafetyFilter,
+    SafetyLimits,
 };
 pub use scaling::{ACTION_DIM, ActionError, ActionScale};
 pub use tick::{Controller, Route, TickError, TickInput, TickOutput, TrackedFrame};

@@ -97,37 +97,86 @@ impl SafetyLimits {
     }
 
     /// Checks that every limit is finite and ordered; names the first that is not.
-    pub fn validate(&self) -> Result<(), String> {
-        for i in 0..ACTION_DIM {
-            let name = gcode::Axis::ALL[i].name();
-            if !(self.max_speed[i].is_finite() && self.max_speed[i] >= 0.0) {
-                return Err(format!(
-                    "{name}: max speed {} is not >= 0",
-                    self.max_speed[i]
-                ));
+    pub fn validate(&self) -> Result<(), InvalidLimit> {
+        for (i, &axis) in gcode::Axis::ALL.iter().enumerate().take(ACTION_DIM) {
+            let value = self.max_speed[i];
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(InvalidLimit::MaxSpeed { axis, value });
             }
-            if !(self.max_acceleration[i].is_finite() && self.max_acceleration[i] > 0.0) {
-                return Err(format!(
-                    "{name}: max acceleration {} is not > 0",
-                    self.max_acceleration[i]
-                ));
+            let value = self.max_acceleration[i];
+            if !(value.is_finite() && value > 0.0) {
+                return Err(InvalidLimit::MaxAcceleration { axis, value });
             }
-            if !(self.min_position[i].is_finite()
-                && self.max_position[i].is_finite()
-                && self.min_position[i] <= self.max_position[i])
-            {
-                return Err(format!(
-                    "{name}: soft limits [{}, {}] are not ordered finite numbers",
-                    self.min_position[i], self.max_position[i]
-                ));
+            let (min, max) = (self.min_position[i], self.max_position[i]);
+            if !(min.is_finite() && max.is_finite() && min <= max) {
+                return Err(InvalidLimit::SoftLimits { axis, min, max });
             }
         }
-        let gap_ok = self.min_carriage_gap_mm.is_finite() && self.min_carriage_gap_mm >= 0.0;
-        if !gap_ok || !self.screw_origin_mm.iter().all(|v| v.is_finite()) {
-            return Err("carriage gap or screw origins not finite".into());
+        let gap = self.min_carriage_gap_mm;
+        if !(gap.is_finite() && gap >= 0.0) {
+            return Err(InvalidLimit::CarriageGap { value: gap });
+        }
+        if !self.screw_origin_mm.iter().all(|v| v.is_finite()) {
+            return Err(InvalidLimit::ScrewOrigin {
+                values: self.screw_origin_mm,
+            });
         }
         Ok(())
     }
+}
+
+/// A safety limit that is not a finite, ordered number ([`SafetyLimits::validate`]).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum InvalidLimit {
+    /// An axis's speed limit is negative or not finite.
+    #[error("{}: max speed {value} is not >= 0", .axis.name())]
+    MaxSpeed {
+        /// The axis.
+        axis: gcode::Axis,
+        /// Its limit (mm/s or deg/s).
+        value: f64,
+    },
+    /// An axis's acceleration limit is not positive or not finite.
+    #[error("{}: max acceleration {value} is not > 0", .axis.name())]
+    MaxAcceleration {
+        /// The axis.
+        axis: gcode::Axis,
+        /// Its limit (mm/s^2 or deg/s^2).
+        value: f64,
+    },
+    /// An axis's soft limits are not finite or not ordered.
+    #[error("{}: soft limits [{min}, {max}] are not ordered finite numbers", .axis.name())]
+    SoftLimits {
+        /// The axis.
+        axis: gcode::Axis,
+        /// The lower soft limit.
+        min: f64,
+        /// The upper soft limit.
+        max: f64,
+    },
+    /// The least gap between the carriages is negative or not finite.
+    #[error("min carriage gap {value} mm is not a finite number >= 0")]
+    CarriageGap {
+        /// The gap, mm.
+        value: f64,
+    },
+    /// A lead screw origin is not finite.
+    #[error("screw origins {values:?} mm are not finite")]
+    ScrewOrigin {
+        /// The wire and catheter screws' origins, mm.
+        values: [f64; 2],
+    },
+}
+
+/// Why a [`SafetyFilter`] could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum FilterError {
+    /// A limit is not a finite, ordered number.
+    #[error(transparent)]
+    Limit(#[from] InvalidLimit),
+    /// clarabel refused the problem's set-up.
+    #[error("safety QP set-up: {0}")]
+    Setup(#[source] clarabel::solver::SolverError),
 }
 
 /// Bounds an operator mode adds to the filter.
@@ -261,7 +310,7 @@ impl std::fmt::Debug for SafetyFilter {
 
 impl SafetyFilter {
     /// A filter enforcing `limits`; fails when a limit is not finite or not ordered.
-    pub fn new(limits: SafetyLimits) -> Result<Self, String> {
+    pub fn new(limits: SafetyLimits) -> Result<Self, FilterError> {
         limits.validate()?;
         // P = 2 I and q = -2 v_policy give |v - v_policy|^2 up to a constant.
         let p = CscMatrix::new(
@@ -303,8 +352,8 @@ impl SafetyFilter {
         let q = vec![0.0; ACTION_DIM];
         let b = vec![1.0; ROWS];
         let cones: [SupportedConeT<f64>; 1] = [NonnegativeConeT(ROWS)];
-        let solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings)
-            .map_err(|e| format!("safety QP set-up: {e}"))?;
+        let solver =
+            DefaultSolver::new(&p, &q, &a, &b, &cones, settings).map_err(FilterError::Setup)?;
         Ok(Self {
             limits,
             solver,

@@ -9,9 +9,10 @@
 #![allow(clippy::needless_range_loop)]
 
 use control::safety::{
-    FilterInput, FilterOutcome, Infeasible, OperatorBound, SafetyFilter, SafetyLimits, family,
+    FilterError, FilterInput, FilterOutcome, Infeasible, InvalidLimit, OperatorBound, SafetyFilter,
+    SafetyLimits, family,
 };
-use gcode::RobotModel;
+use gcode::{Axis, RobotModel};
 use proptest::prelude::*;
 
 const DT: f64 = 1.0 / 7.5;
@@ -72,6 +73,63 @@ fn assert_admissible(filter: &SafetyFilter, input: &FilterInput, v: &[f64; 4]) {
         "gap: {} > {}",
         v[0] - v[2],
         t.gap_bound
+    );
+}
+
+#[test]
+fn limits_that_are_not_finite_and_ordered_are_refused_naming_the_first() {
+    assert_eq!(limits().validate(), Ok(()));
+    let refused = |edit: &dyn Fn(&mut SafetyLimits)| {
+        let mut l = limits();
+        edit(&mut l);
+        let err = l.validate().unwrap_err();
+        match SafetyFilter::new(l) {
+            Err(FilterError::Limit(e)) => assert_eq!(e, err),
+            other => panic!("{other:?}"),
+        }
+        err
+    };
+    let err = refused(&|l| l.max_speed[1] = -1.0);
+    assert_eq!(
+        err,
+        InvalidLimit::MaxSpeed {
+            axis: Axis::WireRotation,
+            value: -1.0
+        }
+    );
+    assert_eq!(err.to_string(), "wire-rotation: max speed -1 is not >= 0");
+    // The first bad limit is named: axis 0's acceleration before axis 2's speed.
+    let err = refused(&|l| {
+        l.max_acceleration[0] = 0.0;
+        l.max_speed[2] = f64::NAN;
+    });
+    assert_eq!(
+        err,
+        InvalidLimit::MaxAcceleration {
+            axis: Axis::WireTranslation,
+            value: 0.0
+        }
+    );
+    let err = refused(&|l| l.min_position[3] = l.max_position[3] + 1.0);
+    assert!(
+        matches!(err, InvalidLimit::SoftLimits { axis: Axis::CatheterRotation, min, max } if min > max),
+        "{err:?}"
+    );
+    assert!(
+        err.to_string()
+            .starts_with("catheter-rotation: soft limits ["),
+        "{err}"
+    );
+    let err = refused(&|l| l.min_carriage_gap_mm = -0.5);
+    assert_eq!(err, InvalidLimit::CarriageGap { value: -0.5 });
+    assert_eq!(
+        err.to_string(),
+        "min carriage gap -0.5 mm is not a finite number >= 0"
+    );
+    let err = refused(&|l| l.screw_origin_mm[1] = f64::INFINITY);
+    assert!(
+        matches!(err, InvalidLimit::ScrewOrigin { values } if values[1] == f64::INFINITY),
+        "{err:?}"
     );
 }
 
@@ -234,7 +292,7 @@ fn device_length_caps_insertion_and_bad_limits_are_refused() {
     let mut bad = l;
     bad.min_position[3] = 1e9;
     let e = SafetyFilter::new(bad).unwrap_err();
-    assert!(e.contains("catheter-rotation"), "{e}");
+    assert!(e.to_string().contains("catheter-rotation"), "{e}");
 }
 
 #[test]
