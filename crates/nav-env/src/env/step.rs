@@ -52,12 +52,12 @@ pub struct StepInfo {
     /// 10-20 mm lie inside the parent's lumen, so a tip there is in both vessels, and a tip
     /// pushed into the mouth sits up to 2 mm past the parent's wall while its image is still
     /// inside the parent's (the branch leaves the parent partly along the viewing axis): which
-    /// of the two it is in turns on millimetres of depth that the image does not show. With
-    /// 0.5 mm instead (the criterion before rod-sim's mouth-wide search became the default, when
-    /// tips slid along the parent's wall across the mouths) the arch tasks agree 91-97 %
-    /// (nav-env README, "Localisation").
+    /// of the two it is in turns on millimetres of depth that the image does not show (figures
+    /// under the stricter 0.5 mm: nav-env README, "Localisation agreement").
     pub localisation_agrees: bool,
-    /// Graph node nearest the simulator's 3-D tip (the truth localisation is scored against).
+    /// Graph node whose vessel holds the simulator's 3-D tip most centrally, searched near the
+    /// previous step's (the truth the localisation is scored against; nav-env README, "Per
+    /// step").
     pub truth_node: NodeId,
     /// The TSM's decision.
     pub decision: Decision,

@@ -60,9 +60,7 @@ impl tsm::Projection for CArmProjection {
     }
 }
 
-/// Standard normal sample (rand_distr's ziggurat). The tracker draws it only with
-/// `tracking_noise_mm > 0`, which is off by default, in evaluation and in every shipped training
-/// file, so the change from Box-Muller (issue 15) moved no pinned figure.
+/// Standard normal sample (rand_distr's ziggurat), drawn only with `tracking_noise_mm > 0`.
 fn normal(rng: &mut impl Rng) -> f64 {
     rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng)
 }
