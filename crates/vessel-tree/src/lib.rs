@@ -7,6 +7,11 @@
 //! [`VesselTree::load`]) and immutable afterwards; every query is a pure, deterministic function
 //! of the tree and its arguments. The only I/O is [`VesselTree::load`] and [`VesselTree::save`].
 //!
+//! Feature `tools` (default) adds the anatomy tools: `generator` (and `VesselTree::resolve`,
+//! which turns a preset name into a tree), `slicer`, `fuse`, `mesh` and `plot`. Without it the
+//! crate is the core (model, validation, JSON I/O, queries, frames, paths, regions,
+//! [`augment`], [`stats`]) and pulls no PNG or font code.
+//!
 //! Abbreviations: BCT brachiocephalic trunk, CCA / ICA / ECA common / internal / external carotid
 //! artery (R/L prefix: right/left), RSA / LSA right/left subclavian artery, BVH bounding-volume
 //! hierarchy, LPS left-posterior-superior.
@@ -40,9 +45,9 @@ pub mod plot;
 #[cfg(feature = "tools")]
 pub mod slicer;
 
-pub use error::{FileError, FileErrorKind, QueryError, TreeError};
 #[cfg(feature = "tools")]
 pub use error::ResolveError;
+pub use error::{FileError, FileErrorKind, QueryError, TreeError};
 pub use frame::Frame;
 pub use model::{ArchType, Branch, BranchId, Insertion, Region, TreeParts, VesselTree};
 pub use path::TreeLocation;

@@ -15,8 +15,15 @@
 //! A flat bounding-volume hierarchy (BVH) over the segments (axis-aligned boxes of the
 //! centerline segments, median splits on the longest axis, leaves of up to [`LEAF_SIZE`]
 //! segments, each node storing the largest radius below it) answers the global queries with
-//! branch-and-bound. It is hand-written rather than parry3d's because parry3d 0.31 is `f32`
-//! and glam-based, and this one is `f64`, allocation-free per query and bit-deterministic.
+//! branch-and-bound. It is hand-written rather than parry3d-f64's `Bvh` (0.31.1) because that
+//! was measured slower on the global queries: rebuilt on it (leaves of up to 8 consecutive
+//! segments of a branch, binned SAH build, one tree over the axis boxes for `nearest` and one
+//! over the radius-grown boxes for the containment queries, bounded by the signed distance to
+//! the box), with bit-identical results (golden hash, brute-force and local-search tests
+//! passed), `nearest` took 1.14-1.22x and `best_containing` 1.18-1.26x the time of this one,
+//! `inside_lumen` 0.60-0.65x and `best_containing_near` 1.00x (fastest batches of
+//! `cargo bench -p vessel-tree --bench queries`, both builds in one session; one segment per
+//! leaf was 1.4x and 1.9-2.2x). The README's "parry3d-f64 comparison" has the table.
 //!
 //! For the physics loop, [`VesselTree::best_containing_near`] starts from the previous
 //! segment and only looks at a precomputed neighbour list (a Verlet list: every segment whose
