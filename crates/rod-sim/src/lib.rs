@@ -32,7 +32,7 @@ pub use fluoro::CArm;
 pub use lumen::{
     BranchSpec, CurvedTube, Entry, FreeSpace, Lumen, LumenHint, LumenHit, TubeNetwork,
 };
-pub use rod::{RodProblem, RodSolver, SolveInfo, SolveStatus, SolverParams};
+pub use rod::{CompliantSolve, RodProblem, RodSolver, SolveInfo, SolveStatus, SolverParams};
 pub use sim::{
     Action, DeviceAction, RestoreError, STUDY_ROBOT_GRIP_N, SimParams, SimState, Simulator,
     StepReport,

@@ -68,6 +68,13 @@ pub struct Entry {
 pub trait Lumen {
     /// Centerline point of the piece that contains `p` best, searching locally from `hint`.
     fn query(&self, p: V3, hint: LumenHint) -> LumenHit;
+    /// [`Lumen::query`] linearised with the ball around the end point where the point lies
+    /// beyond a joint of two pieces of one vessel (the union of their tubes is bounded there by
+    /// that ball, not by the piece's cylinder extended past its end), as solves against a
+    /// compliant wall use it. The default is [`Lumen::query`]: right for smooth lumens.
+    fn query_joined(&self, p: V3, hint: LumenHint) -> LumenHit {
+        self.query(p, hint)
+    }
     /// Where devices enter.
     fn entry(&self) -> Entry;
     /// The wall class of the piece a query's `hint` names (for its mechanics, see
@@ -80,6 +87,9 @@ pub trait Lumen {
 impl<T: Lumen + ?Sized> Lumen for &T {
     fn query(&self, p: V3, hint: LumenHint) -> LumenHit {
         (**self).query(p, hint)
+    }
+    fn query_joined(&self, p: V3, hint: LumenHint) -> LumenHit {
+        (**self).query_joined(p, hint)
     }
     fn entry(&self) -> Entry {
         (**self).entry()
@@ -621,10 +631,19 @@ impl TubeNetwork {
         self.branches.iter().position(|b| b.name == name)
     }
 
-    fn segment_hit(&self, b: usize, s: usize, p: V3) -> (LumenHit, f64) {
+    fn segment_hit(&self, b: usize, s: usize, p: V3, joined: bool) -> (LumenHit, f64) {
         let seg = &self.segments[b][s];
         let cp = seg.closest(p);
-        let closed = (cp.raw_t < 0.0 && seg.closed_start) || (cp.raw_t > 1.0 && seg.closed_end);
+        let last = self.segments[b].len() - 1;
+        // Beyond a closed end of the tree, and beyond a joint where the branch goes on to its
+        // next segment, the union of the tubes is bounded by the ball around the end point, not
+        // by this segment's cylinder extended past its end: a node sliding round the outside of
+        // a bend then sees cylinder, ball and next cylinder meet tangentially (a C1 wall). With
+        // the extended cylinder it ran on past the ball and the next query found it outside,
+        // which cost capped and `Recovered` solves (rod-sim README, "Why a third of the A3
+        // steps ended at the iteration cap").
+        let closed = (cp.raw_t < 0.0 && (seg.closed_start || (joined && s > 0)))
+            || (cp.raw_t > 1.0 && (seg.closed_end || (joined && s < last)));
         let hit = LumenHit {
             center: cp.center,
             tangent: if closed { V3::ZERO } else { seg.tangent },
@@ -704,7 +723,7 @@ impl TubeNetwork {
         let b = (hint.branch as usize).min(self.branches.len() - 1);
         let nseg = self.segments[b].len() as i64;
         let seg = (hint.segment as i64).min(nseg - 1);
-        let (hint_hit, hint_clearance) = self.segment_hit(b, seg.max(0) as usize, p);
+        let (hint_hit, hint_clearance) = self.segment_hit(b, seg.max(0) as usize, p, false);
         let floor = if hint_clearance.is_nan() {
             (f64::NEG_INFINITY, (usize::MAX, 0))
         } else {
@@ -727,12 +746,12 @@ impl TubeNetwork {
         if best.0 == usize::MAX {
             // Only a NaN point leaves every comparison false: report the window's first segment.
             let s0 = (seg - WINDOW).max(0) as usize;
-            return self.segment_hit(b, s0, p);
+            return self.segment_hit(b, s0, p, false);
         }
         if (best.0, best.1) == (b, seg.max(0) as usize) {
             return (hint_hit, hint_clearance);
         }
-        self.segment_hit(best.0, best.1, p)
+        self.segment_hit(best.0, best.1, p, false)
     }
 
     fn global(&self, p: V3) -> LumenHit {
@@ -747,7 +766,7 @@ impl TubeNetwork {
                 }
             }
         }
-        self.segment_hit(best.0, best.1, p).0
+        self.segment_hit(best.0, best.1, p, false).0
     }
 }
 
@@ -792,6 +811,14 @@ impl Lumen for TubeNetwork {
             }
         }
         hit
+    }
+
+    fn query_joined(&self, p: V3, hint: LumenHint) -> LumenHit {
+        // The ranking of pieces is the plain query's (the clearance does not depend on how the
+        // winner is linearised); only the winner's wall changes.
+        let hit = self.query(p, hint);
+        self.segment_hit(hit.hint.branch as usize, hit.hint.segment as usize, p, true)
+            .0
     }
 
     fn entry(&self) -> Entry {

@@ -82,6 +82,9 @@ pub struct SolverParams {
     /// the first iteration). The cylinder is a first-order model of the wall around the query
     /// point anyway; 0 re-queries every node every iteration.
     pub requery_distance_mm: f64,
+    /// How solves against a compliant wall differ (the settings above hold for a rigid one,
+    /// which they reproduce bit for bit from before compliance).
+    pub compliant: CompliantSolve,
 }
 
 impl Default for SolverParams {
@@ -99,6 +102,70 @@ impl Default for SolverParams {
             friction_smoothing_mm: 0.02,
             axial_force_cap_n: 20.0,
             requery_distance_mm: 0.1,
+            compliant: CompliantSolve::default(),
+        }
+    }
+}
+
+/// Solver settings for a compliant wall ([`SolverParams::compliant`]). Against it the lagged
+/// per-node wall cylinders made a third of the A3 solves end at the iteration cap: a node
+/// sliding along a bend's outer wall kept getting cylinders whose barrier gaps differed by
+/// micrometres, i.e. newtons on the hard limit's barrier, and Newton chased a moving target
+/// (crate README, "Capped and `Recovered` solves"). So the walls are re-queried only in the
+/// first iterations of a round and then frozen (one smooth energy to minimise); a round that
+/// converges with a node beyond its hard limit where it now is moves that node back inside and
+/// starts another round; and the lumen is linearised with the ball at a joint of two segments
+/// ([`crate::Lumen::query_joined`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CompliantSolve {
+    /// Newton iteration cap per substep, over all rounds.
+    pub max_iterations: u32,
+    /// Walls are re-queried (as [`SolverParams::requery_distance_mm`] says) in the first this
+    /// many iterations of a round, then frozen (at least the round's first iteration queries).
+    pub wall_update_iterations: u32,
+    /// A round that converges with a node farther than this beyond its hard limit (re-queried
+    /// where it is now) starts another, mm. Below the simulator's projection threshold, so that
+    /// a converged solve leaves the containment check nothing to project. Infinite: one round.
+    pub containment_tolerance_mm: f64,
+}
+
+impl Default for CompliantSolve {
+    fn default() -> Self {
+        CompliantSolve {
+            max_iterations: 40,
+            wall_update_iterations: 3,
+            containment_tolerance_mm: 0.04,
+        }
+    }
+}
+
+/// The settings one solve runs with: a rigid wall's or a compliant one's.
+#[derive(Debug, Clone, Copy)]
+struct Schedule {
+    max_iterations: u32,
+    wall_update_iterations: u32,
+    containment_tolerance_mm: f64,
+    joined: bool,
+}
+
+impl Schedule {
+    fn of(p: &RodProblem) -> Schedule {
+        if p.wall.is_compliant() {
+            let c = p.params.compliant;
+            Schedule {
+                max_iterations: c.max_iterations,
+                wall_update_iterations: c.wall_update_iterations,
+                containment_tolerance_mm: c.containment_tolerance_mm,
+                joined: true,
+            }
+        } else {
+            Schedule {
+                max_iterations: p.params.max_iterations,
+                wall_update_iterations: u32::MAX,
+                containment_tolerance_mm: f64::INFINITY,
+                joined: false,
+            }
         }
     }
 }
@@ -351,6 +418,7 @@ impl RodSolver {
         x: &[V3],
         hints: &mut [LumenHint],
         first: bool,
+        joined: bool,
     ) {
         let n = x.len();
         self.walls.resize(n, Wall::default());
@@ -361,7 +429,11 @@ impl RodSolver {
                 continue;
             }
             self.query_at[i] = x[i];
-            let hit: LumenHit = lumen.query(x[i], hints[i]);
+            let hit: LumenHit = if joined {
+                lumen.query_joined(x[i], hints[i])
+            } else {
+                lumen.query(x[i], hints[i])
+            };
             hints[i] = hit.hint;
             let finite = hit.radius_mm.is_finite();
             let soft = if finite {
@@ -401,6 +473,50 @@ impl RodSolver {
                 finite,
             };
         }
+    }
+
+    /// Whether a free node lies beyond its wall's hard limit (the lumen radius less the
+    /// device's, plus a compliant wall's largest yield) by more than the schedule's containment
+    /// tolerance, each node re-queried where it is now (as the simulator's containment check
+    /// measures); those nodes are moved back inside.
+    fn outside_hard_limit<L: Lumen>(
+        &self,
+        p: &RodProblem,
+        lumen: &L,
+        x: &mut [V3],
+        hints: &mut [LumenHint],
+        schedule: &Schedule,
+    ) -> bool {
+        let tolerance = schedule.containment_tolerance_mm;
+        if !tolerance.is_finite() {
+            return false;
+        }
+        let mut outside = false;
+        for i in p.fixed..x.len() {
+            let hit = lumen.query_joined(x[i], hints[i]);
+            hints[i] = hit.hint;
+            if !hit.radius_mm.is_finite() {
+                continue;
+            }
+            let soft = (hit.radius_mm - p.device_radius[i]).max(MIN_ALLOWANCE_MM);
+            let wp = p.wall.get(lumen.wall_class(hit.hint));
+            let hard = if wp.is_compliant() {
+                soft + wp.max_displacement_fraction * hit.radius_mm
+            } else {
+                soft
+            };
+            let r = x[i] - hit.center;
+            let d = r.norm();
+            if d - hard > tolerance {
+                outside = true;
+                // Back inside, as the simulator projects its initial guess, so that the next
+                // round starts from a state its walls admit; it then re-balances the rod
+                // around the moved node, which a projection after the solve cannot.
+                let inner = (hard - 0.5 * p.params.barrier_distance_mm).max(0.5 * hard);
+                x[i] = hit.center + r * (inner / d);
+            }
+        }
+        outside
     }
 
     /// Recomputes the Bishop frames of the current iterate and the bending targets.
@@ -857,9 +973,15 @@ impl RodSolver {
         let mut status = SolveStatus::IterationLimit;
         let mut iterations = 0;
         let mut energy = 0.0;
-        for _ in 0..p.params.max_iterations {
+        let schedule = Schedule::of(p);
+        // First iteration of the current round (see `CompliantSolve`).
+        let mut round_start = 1;
+        for _ in 0..schedule.max_iterations {
             iterations += 1;
-            self.update_walls(p, lumen, x, hints, iterations == 1);
+            let in_round = iterations - round_start;
+            if in_round == 0 || in_round < schedule.wall_update_iterations {
+                self.update_walls(p, lumen, x, hints, in_round == 0, schedule.joined);
+            }
             self.update_targets(p, x);
             let e0 = self.assemble(p, x);
             // Factorise, shifting the diagonal if rounding made it indefinite (re-assembling, which
@@ -948,6 +1070,10 @@ impl RodSolver {
                 * scale;
             energy = e0;
             if slope.is_nan() || slope >= 0.0 {
+                if self.outside_hard_limit(p, lumen, x, hints, &schedule) {
+                    round_start = iterations + 1;
+                    continue;
+                }
                 status = SolveStatus::Converged;
                 break;
             }
@@ -984,6 +1110,10 @@ impl RodSolver {
                     || (decrement < decrement_tolerance
                         && max_disp * alpha < p.params.decrement_max_step_mm))
             {
+                if self.outside_hard_limit(p, lumen, x, hints, &schedule) {
+                    round_start = iterations + 1;
+                    continue;
+                }
                 status = SolveStatus::Converged;
                 break;
             }

@@ -703,8 +703,18 @@ impl<L: Lumen> Simulator<L> {
         // yield the previous equilibrium pressed into it: projecting into the nominal lumen
         // instead undid it at every substep, and the solves then needed ~16 Newton iterations
         // where the rigid wall's take ~10.
+        // A compliant wall's solves linearise the lumen with the balls at segment joints
+        // (`CompliantSolve`); the projections around them measure against the same wall.
+        let joined = self.devices.wall.is_compliant();
+        let query = |lumen: &L, x: V3, hint| {
+            if joined {
+                lumen.query_joined(x, hint)
+            } else {
+                lumen.query(x, hint)
+            }
+        };
         for i in 2..n {
-            let hit = self.lumen.query(w.x[i], w.hints[i]);
+            let hit = query(&self.lumen, w.x[i], w.hints[i]);
             w.hints[i] = hit.hint;
             if hit.radius_mm.is_finite() {
                 let (_, allowed) = allowance(&self.lumen, &self.devices, &hit, w.radius[i]);
@@ -768,7 +778,7 @@ impl<L: Lumen> Simulator<L> {
         let mut max_pen = 0.0f64;
         let mut max_yield = 0.0f64;
         for i in 2..n {
-            let hit = self.lumen.query(w.x[i], w.hints[i]);
+            let hit = query(&self.lumen, w.x[i], w.hints[i]);
             w.hints[i] = hit.hint;
             if !hit.radius_mm.is_finite() {
                 continue;

@@ -78,3 +78,32 @@ fn snapshot_restore_continue_equals_continue() {
     }
     assert_eq!(c.state().bit_hash(), a.state().bit_hash());
 }
+
+/// Golden value of the same 500 steps against the compliant arterial wall, whose solves run the
+/// `CompliantSolve` schedule (frozen walls, containment rounds, balls at the joints).
+/// Last change: that schedule (was the rigid wall's lagged one).
+const GOLDEN_COMPLIANT: u64 = 0xbc1c_3255_78a5_11db;
+
+#[test]
+fn golden_hash_after_500_steps_with_the_compliant_wall() {
+    let mut devices = DeviceSet::preset("paper").unwrap();
+    devices.wall = rod_sim::WallModel::arterial();
+    let run = || {
+        let mut s = Simulator::new(
+            common::y_bifurcation(),
+            devices.clone(),
+            SimParams::default(),
+        );
+        for a in actions(500, 7) {
+            let r = s.step(&a);
+            assert!(r.max_penetration_mm.is_finite());
+        }
+        s.state().bit_hash()
+    };
+    let h = run();
+    assert_eq!(h, run(), "two runs differ");
+    assert_eq!(
+        h, GOLDEN_COMPLIANT,
+        "state hash {h:#018x} differs from the golden value"
+    );
+}
