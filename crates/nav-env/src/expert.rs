@@ -191,6 +191,9 @@ pub struct Expert {
     /// The junction being scanned and the next probe to try there: a tip that falls back out
     /// of a branch resumes the scan where it stopped instead of repeating the failed angle.
     scan: Option<(Junction, u32)>,
+    /// Engage scans that failed at every angle since the last reset: the third, fifth, ...
+    /// scan pushes its probes at twice `push_probe_speed`.
+    failed_scans: u32,
 }
 
 impl Expert {
@@ -205,6 +208,7 @@ impl Expert {
             last_progress_mm: None,
             base_catheter_slack_mm: None,
             scan: None,
+            failed_scans: 0,
         }
     }
 
@@ -217,6 +221,22 @@ impl Expert {
         self.last_progress_mm = None;
         self.base_catheter_slack_mm = None;
         self.scan = None;
+        self.failed_scans = 0;
+    }
+
+    /// Wire speed of pushing probes and of the creep past an engaged entry: `push_probe_speed`,
+    /// doubled (at most full speed) on the third, fifth, ... scan, after two that failed at
+    /// every angle. On patient-08 with the compliant wall the slow push slid off the trunk's
+    /// ostium at every angle for the whole episode (A2R 0 %), where pushes at 16-40 mm/s
+    /// entered at once; doubling from the second scan on cost a generated bovine arch's A123L
+    /// (its second slow scan enters).
+    fn push_probe_speed(&self) -> f32 {
+        let c = self.config.push_probe_speed;
+        if self.failed_scans >= 2 && self.failed_scans % 2 == 0 {
+            (2.0 * c).min(1.0)
+        } else {
+            c
+        }
     }
 
     /// How often it has retracted (or abandoned an engage scan) since the last reset.
@@ -342,7 +362,7 @@ impl Expert {
                         // Turn the tip away from the side branch's ostium while creeping on.
                         (c.probe_speed, 1.0)
                     } else if creeping {
-                        (c.push_probe_speed, 0.0)
+                        (self.push_probe_speed(), 0.0)
                     } else if wide && avoid.is_none() {
                         (c.advance, c.spin)
                     } else {
@@ -423,6 +443,7 @@ impl Expert {
         if attempt >= 2 * angles {
             // Every angle failed both ways: pull well back and approach afresh (a new scan).
             self.retracts += 1;
+            self.failed_scans += 1;
             self.scan = None;
             self.phase = Phase::Retract {
                 until_wire_mm: (view.wire_inserted_mm - 2.0 * c.retract_mm).max(0.0),
@@ -439,6 +460,7 @@ impl Expert {
                 probe,
             }
         };
+        let push_speed = self.push_probe_speed();
         let scan = &mut self.scan;
         let mut next = |phase: &mut Phase| {
             *scan = Some((junction, attempt + 1));
@@ -455,11 +477,7 @@ impl Expert {
         } else {
             ostium + g.node(junction.ostium).radius_mm.min(15.0)
         };
-        let speed = if pushing {
-            c.push_probe_speed
-        } else {
-            c.probe_speed
-        };
+        let speed = if pushing { push_speed } else { c.probe_speed };
         match probe {
             Probe::Position { steps } => {
                 if (progress - start).abs() <= 2.0 || steps >= 40 {
