@@ -232,7 +232,7 @@ impl Expert {
     /// (its second slow scan enters).
     fn push_probe_speed(&self) -> f32 {
         let c = self.config.push_probe_speed;
-        if self.failed_scans >= 2 && self.failed_scans % 2 == 0 {
+        if self.failed_scans >= 2 && self.failed_scans.is_multiple_of(2) {
             (2.0 * c).min(1.0)
         } else {
             c
