@@ -66,7 +66,14 @@ def main():
         action="store_true",
         help="turn off rod-sim's mouth-wide lumen search (hmmarl eval --no-mouth-search)",
     )
+    ap.add_argument(
+        "--compliant-walls",
+        action="store_true",
+        help="the compliant arterial wall (hmmarl eval --compliant-walls)",
+    )
     args = ap.parse_args()
+    extra = ["--no-mouth-search"] if args.no_mouth_search else []
+    extra += ["--compliant-walls"] if args.compliant_walls else []
     args.out.mkdir(parents=True, exist_ok=True)
     anatomies = args.anatomy or ANATOMIES
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
@@ -78,7 +85,7 @@ def main():
                     args.episodes,
                     args.seed,
                     args.out,
-                    ["--no-mouth-search"] if args.no_mouth_search else [],
+                    extra,
                 ),
                 anatomies,
             )
