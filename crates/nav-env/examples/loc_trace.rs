@@ -4,7 +4,7 @@
 //! ```sh
 //! cargo run --release -p nav-env --example loc_trace -- \
 //!     [--task A2L]... [--anatomy patient-01]... [--episodes 5] [--seed 0] [--noise 0.5] \
-//!     [--steps] [--dump FILE] [--localiser FIELD=VALUE]... [--no-mouth-search]
+//!     [--steps] [--dump FILE] [--localiser FIELD=VALUE]... [--no-mouth-search] [--compliant]
 //! ```
 //!
 //! Per task it prints the agreement pooled over steps (as `hmmarl eval` does), how many of the
@@ -41,6 +41,8 @@ struct Args {
     /// `--localiser FIELD=VALUE` overrides of the localiser's configuration.
     localiser: Vec<(String, f64)>,
     mouth_search: bool,
+    /// `--compliant`: the compliant arterial wall (as `hmmarl eval --compliant-walls`).
+    compliant: bool,
 }
 
 fn parse() -> Result<Args, Box<dyn std::error::Error>> {
@@ -54,6 +56,7 @@ fn parse() -> Result<Args, Box<dyn std::error::Error>> {
         dump: None,
         localiser: Vec::new(),
         mouth_search: true,
+        compliant: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -74,6 +77,7 @@ fn parse() -> Result<Args, Box<dyn std::error::Error>> {
             "--steps" => a.steps = true,
             "--dump" => a.dump = Some(value()?),
             "--no-mouth-search" => a.mouth_search = false,
+            "--compliant" => a.compliant = true,
             "--localiser" => {
                 let v = value()?;
                 let (field, x) = v
@@ -128,6 +132,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     options.localiser = serde_json::from_value(config)?;
     options.mouth_search = args.mouth_search;
+    if args.compliant {
+        options.devices.wall = rod_sim::WallModel::arterial();
+    }
     // `--dump FILE`: the graph (projected with the C-arm) and every step's tracked points,
     // truth and localisation, one record a line, for replaying localisers offline.
     let mut dump = match &args.dump {

@@ -232,6 +232,21 @@ impl WallModel {
         .any(WallParams::is_compliant)
     }
 
+    /// The largest yield of any compliant class, as a fraction of the lumen radius (0 for a
+    /// rigid wall): how far beyond the nominal lumen a device may press the wall.
+    pub fn largest_yield_fraction(&self) -> f64 {
+        [
+            self.aorta,
+            self.iliac,
+            self.supra_aortic,
+            self.carotid,
+            self.other,
+        ]
+        .iter()
+        .filter(|w| w.is_compliant())
+        .fold(0.0, |m, w| m.max(w.max_displacement_fraction))
+    }
+
     fn validate(&self) -> Result<(), InvalidValue> {
         for (name, w) in [
             ("aorta", self.aorta),

@@ -109,6 +109,14 @@ pub struct LocaliserConfig {
     /// narrow vessel in reach that also holds it takes over when its cost is lower by more than
     /// this margin.
     pub switch_margin: f64,
+    /// A compliant wall's largest yield, as a fraction of the lumen radius (0: rigid): the
+    /// tracked tip may lie that much farther outside the image of the vessel it was in before
+    /// it counts as having left it, since a device presses such a wall outwards while the
+    /// anatomy holds the nominal lumen. Without it, tips pressed 10 % beyond a right internal
+    /// carotid's nominal wall were handed to the external carotid overlapping it in the image
+    /// (patient-02, A3R: 70 % agreement with the 3-D truth).
+    #[serde(default)]
+    pub wall_yield_fraction: f64,
 }
 
 impl Default for LocaliserConfig {
@@ -125,6 +133,7 @@ impl Default for LocaliserConfig {
             shape_max_radius_mm: 3.5,
             route_penalty: 0.3,
             switch_margin: 1.0,
+            wall_yield_fraction: 0.0,
         }
     }
 }
@@ -173,6 +182,12 @@ impl LocaliserConfig {
             self.leave_margin_mm,
             self.leave_margin_mm >= 0.0,
             "must be >= 0",
+        )?;
+        check(
+            "wall_yield_fraction",
+            self.wall_yield_fraction,
+            (0.0..1.0).contains(&self.wall_yield_fraction),
+            "must be in [0, 1)",
         )?;
         check(
             "leave_search_mm",
@@ -413,7 +428,9 @@ impl Localiser {
         let wire_mm = dist(&tracked[0], &tracked[2]);
         let holds =
             |n: NodeId| dist(&self.projected[n], &tracked[0]) <= self.graph.node(n).radius_mm;
-        let best = if outside_mm > self.config.leave_margin_mm {
+        let margin = self.config.leave_margin_mm
+            + self.config.wall_yield_fraction * self.graph.node(held.0).radius_mm;
+        let best = if outside_mm > margin {
             self.best_of(candidates.iter().copied(), tracked)
         } else if wire_mm < FORESHORTENED * self.run_mm(held.0) {
             // The wire's last 4 mm look much shorter than the held vessel's there: the wire

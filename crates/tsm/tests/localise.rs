@@ -484,3 +484,38 @@ fn a_branch_whose_image_crosses_the_tips_far_along_the_tree_does_not_take_it_ove
     };
     assert_eq!(run(wide), "reca");
 }
+
+#[test]
+fn a_tip_pressing_a_compliant_wall_outwards_stays_in_its_vessel() {
+    // rica and reca diverge slowly from the fork; a tip 40 mm up the rica pressed outwards
+    // towards the reca, its image `out` mm beyond the rica's nominal lumen (a compliant wall
+    // yields up to 0.3 of the radius), is still in the rica with `wall_yield_fraction`, and
+    // counts as having left it without.
+    let g = fork_graph([20.0, 0.0, 470.0], [32.0, 0.0, 470.0]);
+    let target = g.node_at("rica", 40.0).unwrap();
+    let r = g.node(target).radius_mm;
+    let out = LocaliserConfig::default().leave_margin_mm + 0.2 * r;
+    let localise = |config: LocaliserConfig| {
+        let mut loc = Localiser::new(g.clone(), &frontal, config).unwrap();
+        loc.reset(Some(g.insertion())).unwrap();
+        loc.set_route(Some(target)).unwrap();
+        let mut last = None;
+        for &n in route(&g, target).iter().step_by(2) {
+            let pressed = g.branch_name(g.node(n).branch) == "rica" && g.node(n).arc_mm >= 20.0;
+            let offset = if pressed { [r + out, 0.0] } else { [0.0, 0.0] };
+            last = Some(loc.update(&tracked(&g, n, offset)).node);
+        }
+        g.branch_name(g.node(last.unwrap()).branch).to_owned()
+    };
+    let compliant = LocaliserConfig {
+        wall_yield_fraction: 0.3,
+        ..LocaliserConfig::default()
+    };
+    assert_eq!(localise(compliant), "rica");
+    assert_eq!(localise(LocaliserConfig::default()), "reca");
+    let bad = LocaliserConfig {
+        wall_yield_fraction: 1.0,
+        ..LocaliserConfig::default()
+    };
+    assert!(Localiser::new(g.clone(), &frontal, bad).is_err());
+}

@@ -177,8 +177,13 @@ impl NavEnv {
         let tsm = Tsm::new(world.graph.clone(), plan, o.tsm).map_err(tree_err)?;
         let carm = o.carm;
         let projection = move |p: &Point3<f64>| carm.project(v3(p));
+        // A compliant wall lets the tip press out beyond the nominal lumen the graph holds.
+        let mut config = o.localiser;
+        config.wall_yield_fraction = config
+            .wall_yield_fraction
+            .max(o.devices.wall.largest_yield_fraction());
         let mut localiser =
-            Localiser::new(world.graph.clone(), &projection, o.localiser).map_err(tree_err)?;
+            Localiser::new(world.graph.clone(), &projection, config).map_err(tree_err)?;
         localiser.reset(Some(start_node)).map_err(tree_err)?;
         localiser
             .set_route(Some(final_target.node))
