@@ -221,20 +221,20 @@ impl WallModel {
 
     /// Whether any class yields.
     pub fn is_compliant(&self) -> bool {
-        [
-            self.aorta,
-            self.iliac,
-            self.supra_aortic,
-            self.carotid,
-            self.other,
-        ]
-        .iter()
-        .any(WallParams::is_compliant)
+        self.classes().iter().any(WallParams::is_compliant)
     }
 
     /// The largest yield of any compliant class, as a fraction of the lumen radius (0 for a
     /// rigid wall): how far beyond the nominal lumen a device may press the wall.
     pub fn largest_yield_fraction(&self) -> f64 {
+        self.classes()
+            .iter()
+            .filter(|w| w.is_compliant())
+            .fold(0.0, |m, w| m.max(w.max_displacement_fraction))
+    }
+
+    /// Every class's wall, in [`WallClass`] order.
+    fn classes(&self) -> [WallParams; 5] {
         [
             self.aorta,
             self.iliac,
@@ -242,9 +242,6 @@ impl WallModel {
             self.carotid,
             self.other,
         ]
-        .iter()
-        .filter(|w| w.is_compliant())
-        .fold(0.0, |m, w| m.max(w.max_displacement_fraction))
     }
 
     fn validate(&self) -> Result<(), InvalidValue> {

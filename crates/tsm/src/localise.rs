@@ -186,8 +186,8 @@ impl LocaliserConfig {
         check(
             "wall_yield_fraction",
             self.wall_yield_fraction,
-            (0.0..1.0).contains(&self.wall_yield_fraction),
-            "must be in [0, 1)",
+            (0.0..=1.0).contains(&self.wall_yield_fraction),
+            "must be in [0, 1]",
         )?;
         check(
             "leave_search_mm",

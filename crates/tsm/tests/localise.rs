@@ -514,7 +514,7 @@ fn a_tip_pressing_a_compliant_wall_outwards_stays_in_its_vessel() {
     assert_eq!(localise(compliant), "rica");
     assert_eq!(localise(LocaliserConfig::default()), "reca");
     let bad = LocaliserConfig {
-        wall_yield_fraction: 1.0,
+        wall_yield_fraction: 1.5,
         ..LocaliserConfig::default()
     };
     assert!(Localiser::new(g.clone(), &frontal, bad).is_err());
