@@ -109,10 +109,10 @@ pub struct LocaliserConfig {
     /// narrow vessel in reach that also holds it takes over when its cost is lower by more than
     /// this margin.
     pub switch_margin: f64,
-    /// A compliant wall's largest yield, as a fraction of the lumen radius (0: rigid): the
-    /// tracked tip may lie that much farther outside the image of the vessel it was in before
-    /// it counts as having left it, since a device presses such a wall outwards while the
-    /// anatomy holds the nominal lumen. Without it, tips pressed 10 % beyond a right internal
+    /// A compliant wall's largest yield, as a fraction of the lumen radius (0: rigid): in a
+    /// narrow vessel (`shape_max_radius_mm`) the tracked tip may lie that much farther outside
+    /// the image of the vessel it was in before it counts as having left it, since a device
+    /// presses such a wall outwards while the anatomy holds the nominal lumen. Without it, tips pressed 10 % beyond a right internal
     /// carotid's nominal wall were handed to the external carotid overlapping it in the image
     /// (patient-02, A3R: 70 % agreement with the 3-D truth).
     #[serde(default)]
@@ -428,8 +428,16 @@ impl Localiser {
         let wire_mm = dist(&tracked[0], &tracked[2]);
         let holds =
             |n: NodeId| dist(&self.projected[n], &tracked[0]) <= self.graph.node(n).radius_mm;
+        // The yield only in narrow vessels: in the arch 0.3 of the radius is 3.6 mm, and a
+        // margin that wide kept tips that had entered the LCCA's mouth in the arch (A2L 90 %
+        // agreement with the compliant wall); a wire there seldom presses the wall far out.
+        let held_radius = self.graph.node(held.0).radius_mm;
         let margin = self.config.leave_margin_mm
-            + self.config.wall_yield_fraction * self.graph.node(held.0).radius_mm;
+            + if held_radius <= self.config.shape_max_radius_mm {
+                self.config.wall_yield_fraction * held_radius
+            } else {
+                0.0
+            };
         let best = if outside_mm > margin {
             self.best_of(candidates.iter().copied(), tracked)
         } else if wire_mm < FORESHORTENED * self.run_mm(held.0) {
