@@ -343,6 +343,25 @@ pub const MIN_ALLOWANCE_MM: f64 = 0.02;
 
 const HALF_BANDWIDTH: usize = 8;
 
+/// A node's allowance at a lumen hit: (soft, hard) = (lumen radius - device radius, at least
+/// [`MIN_ALLOWANCE_MM`]; soft plus a compliant wall's largest yield), mm. The hard limit is
+/// where containment is checked, by the solver's rounds and by the simulator alike.
+pub(crate) fn allowance<L: Lumen>(
+    lumen: &L,
+    wall: &WallModel,
+    hit: &LumenHit,
+    device_radius: f64,
+) -> (f64, f64) {
+    let soft = (hit.radius_mm - device_radius).max(MIN_ALLOWANCE_MM);
+    let w = wall.get(lumen.wall_class(hit.hint));
+    let hard = if w.is_compliant() {
+        soft + w.max_displacement_fraction * hit.radius_mm
+    } else {
+        soft
+    };
+    (soft, hard)
+}
+
 /// The IPC log barrier `b(g) = -kappa (g - g0)^2 ln(g / g0)` for `0 < g < g0` (0 beyond, +inf
 /// at or below 0) and its first two derivatives. It is C2 at `g0`, convex, and infinite at the
 /// wall, so iterates that start inside stay inside.
@@ -498,13 +517,7 @@ impl RodSolver {
             if !hit.radius_mm.is_finite() {
                 continue;
             }
-            let soft = (hit.radius_mm - p.device_radius[i]).max(MIN_ALLOWANCE_MM);
-            let wp = p.wall.get(lumen.wall_class(hit.hint));
-            let hard = if wp.is_compliant() {
-                soft + wp.max_displacement_fraction * hit.radius_mm
-            } else {
-                soft
-            };
+            let (_, hard) = allowance(lumen, p.wall, &hit, p.device_radius[i]);
             let r = x[i] - hit.center;
             let d = r.norm();
             if d - hard > tolerance {

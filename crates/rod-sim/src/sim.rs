@@ -13,7 +13,7 @@
 use crate::device::{DeviceId, DeviceSet};
 use crate::lumen::{Entry, Lumen, LumenHint};
 use crate::rod::{
-    MIN_ALLOWANCE_MM, RodProblem, RodSolver, SolveStatus, SolverParams, stretch_force,
+    MIN_ALLOWANCE_MM, RodProblem, RodSolver, SolveStatus, SolverParams, allowance, stretch_force,
 };
 use crate::v3::V3;
 use serde::{Deserialize, Serialize};
@@ -717,7 +717,7 @@ impl<L: Lumen> Simulator<L> {
             let hit = query(&self.lumen, w.x[i], w.hints[i]);
             w.hints[i] = hit.hint;
             if hit.radius_mm.is_finite() {
-                let (_, allowed) = allowance(&self.lumen, &self.devices, &hit, w.radius[i]);
+                let (_, allowed) = allowance(&self.lumen, &self.devices.wall, &hit, w.radius[i]);
                 let r = w.x[i] - hit.center;
                 let d = r.norm();
                 let inner = (allowed - 0.5 * p.solver.barrier_distance_mm).max(0.5 * allowed);
@@ -785,7 +785,7 @@ impl<L: Lumen> Simulator<L> {
             }
             // Nodes may press a compliant wall out to its largest yield; beyond it the wall is
             // hard, as a rigid wall is at the lumen radius.
-            let (soft, allowed) = allowance(&self.lumen, &self.devices, &hit, w.radius[i]);
+            let (soft, allowed) = allowance(&self.lumen, &self.devices.wall, &hit, w.radius[i]);
             let r = w.x[i] - hit.center;
             let d = r.norm();
             max_yield = max_yield.max((d - soft).min(allowed - soft));
@@ -845,25 +845,6 @@ impl<L: Lumen> Simulator<L> {
             slipped: [false; 2],
         }
     }
-}
-
-/// Where a node of outer radius `device_radius` meets the wall of `hit`: the lumen radius less
-/// the device's (`soft`, where a compliant wall starts to yield) and the hard limit (`soft` plus
-/// the wall's largest yield; `soft` for a rigid wall).
-fn allowance<L: Lumen>(
-    lumen: &L,
-    devices: &DeviceSet,
-    hit: &crate::lumen::LumenHit,
-    device_radius: f64,
-) -> (f64, f64) {
-    let soft = (hit.radius_mm - device_radius).max(MIN_ALLOWANCE_MM);
-    let wall = devices.wall.get(lumen.wall_class(hit.hint));
-    let hard = if wall.is_compliant() {
-        soft + wall.max_displacement_fraction * hit.radius_mm
-    } else {
-        soft
-    };
-    (soft, hard)
 }
 
 fn clip(v: f64, limit: f64) -> f64 {
