@@ -1,7 +1,9 @@
 //! Issue 18's property: adversarial action sequences of 1,500 steps (full-speed push-only with a
-//! wandering wire rotation, and uniformly random commands) on several anatomies, with the rigid
-//! and the compliant wall, keep every value finite, every node inside the tree, and every
-//! per-node wall force below a stated bound.
+//! wandering wire rotation, uniformly random commands, and a full-speed push followed by a slow
+//! retraction of both devices with the wire spinning: the pattern of the learned policies that
+//! reached 16,000 N, rod-sim README) on several anatomies, with the rigid and the compliant
+//! wall, keep every value finite, every node inside the tree, and every per-node wall force
+//! below a stated bound.
 //!
 //! The bound: a node's wall force is at most the rod's normal force on it, made of the axial
 //! forces of its two edges (each capped at `SolverParams::axial_force_cap_n` = 20 N) and its
@@ -15,7 +17,15 @@ use rod_sim::{Action, DeviceAction, DeviceSet, SimParams, Simulator, TubeNetwork
 const STEPS: usize = 1500;
 const BOUND_N: f64 = 100.0;
 
-fn run(anatomy: &str, push_only: bool, wall: WallModel, seed: u64, grip: [f64; 2]) {
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Pattern {
+    PushOnly,
+    Random,
+    /// 750 steps push-only, then 750 retracting both at 0.15 of full speed, the wire spinning.
+    PushThenPull,
+}
+
+fn run(anatomy: &str, pattern: Pattern, wall: WallModel, seed: u64, grip: [f64; 2]) {
     let path = format!(
         "{}/../../assets/vessels/{anatomy}.json",
         env!("CARGO_MANIFEST_DIR")
@@ -34,10 +44,11 @@ fn run(anatomy: &str, push_only: bool, wall: WallModel, seed: u64, grip: [f64; 2
     let mut worst = 0.0f64;
     for k in 0..STEPS {
         let mut u = || rng.random_range(-1.0..=1.0f64);
-        let a = if push_only {
-            [1.0, 0.25 * u(), 1.0, 0.0]
-        } else {
-            [u(), u(), u(), u()]
+        let a = match pattern {
+            Pattern::PushOnly => [1.0, 0.25 * u(), 1.0, 0.0],
+            Pattern::Random => [u(), u(), u(), u()],
+            Pattern::PushThenPull if k < STEPS / 2 => [1.0, 0.25 * u(), 1.0, 0.0],
+            Pattern::PushThenPull => [-0.15, 1.0, -0.15, 0.0],
         };
         let r = sim.step(&Action {
             guidewire: DeviceAction {
@@ -49,7 +60,12 @@ fn run(anatomy: &str, push_only: bool, wall: WallModel, seed: u64, grip: [f64; 2
                 rotation_deg_s: 180.0 * a[3],
             },
         });
-        let what = format!("{anatomy}, push-only {push_only}, {wall:?}, step {k}");
+        let walls = if wall.is_compliant() {
+            "compliant"
+        } else {
+            "rigid"
+        };
+        let what = format!("{anatomy}, {pattern:?}, {walls} wall, step {k}");
         assert!(
             r.max_contact_force_n.is_finite(),
             "{what}: force not finite"
@@ -83,13 +99,18 @@ fn run(anatomy: &str, push_only: bool, wall: WallModel, seed: u64, grip: [f64; 2
             "{anatomy}: node {i} outside the tree"
         );
     }
-    eprintln!("{anatomy}, push-only {push_only}: largest wall force {worst:.2} N");
+    let walls = if wall.is_compliant() {
+        "compliant"
+    } else {
+        "rigid"
+    };
+    eprintln!("{anatomy}, {pattern:?}, {walls} wall: largest wall force {worst:.2} N");
 }
 
 #[test]
 fn push_only_sequences_stay_bounded_with_rigid_walls() {
     for anatomy in ["patient-01", "patient-07", "phantom"] {
-        run(anatomy, true, WallModel::RIGID, 7, [0.0; 2]);
+        run(anatomy, Pattern::PushOnly, WallModel::RIGID, 7, [0.0; 2]);
     }
 }
 
@@ -99,7 +120,7 @@ fn push_only_sequences_stay_bounded_with_compliant_walls() {
     for anatomy in ["patient-02", "phantom"] {
         run(
             anatomy,
-            true,
+            Pattern::PushOnly,
             WallModel::arterial(),
             7,
             rod_sim::STUDY_ROBOT_GRIP_N,
@@ -113,6 +134,29 @@ fn random_sequences_stay_bounded() {
         ("patient-02", WallModel::RIGID),
         ("patient-07", WallModel::arterial()),
     ] {
-        run(anatomy, false, wall, 11, [0.0; 2]);
+        run(anatomy, Pattern::Random, wall, 11, [0.0; 2]);
     }
+}
+
+#[test]
+fn retracting_a_jammed_device_stays_bounded() {
+    // The compliant wall with the drive slip (the physical setting: without the slip a drive
+    // that cannot slip pulls a held device until its capped edges stretch, rod-sim README), and
+    // the rigid wall without it.
+    for anatomy in ["patient-01", "phantom"] {
+        run(
+            anatomy,
+            Pattern::PushThenPull,
+            WallModel::arterial(),
+            5,
+            rod_sim::STUDY_ROBOT_GRIP_N,
+        );
+    }
+    run(
+        "patient-01",
+        Pattern::PushThenPull,
+        WallModel::RIGID,
+        5,
+        [0.0; 2],
+    );
 }

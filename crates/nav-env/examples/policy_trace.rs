@@ -1,0 +1,114 @@
+//! Prints one agent-driven episode step by step, with where the largest wall force sits (a
+//! diagnostic for issue 18): `cargo run --release -p nav-env --example policy_trace -- AGENTS
+//! TASK ANATOMY.json [SEED] [--compliant] [--from STEP]`.
+
+use control::PolicyAgent;
+use nav_env::{EnvOptions, Mode, NavEnv, Task, eval::agents_for};
+use rod_sim::DeviceId;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (dir, task, anatomy) = match (args.first(), args.get(1), args.get(2)) {
+        (Some(d), Some(t), Some(a)) => (d.clone(), t.as_str(), a.as_str()),
+        _ => return Err("usage: policy_trace AGENTS TASK ANATOMY.json [SEED]".into()),
+    };
+    let seed: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let from: u32 = args
+        .iter()
+        .position(|a| a == "--from")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    let task: Task = Task::all()
+        .into_iter()
+        .find(|t| t.name() == task)
+        .ok_or("unknown task")?;
+    let tree = vessel_tree::VesselTree::load(anatomy)?;
+    let mut options = EnvOptions::evaluation();
+    options.mode = Mode::Hm;
+    if args.iter().any(|a| a == "--compliant") {
+        options.devices.wall = rod_sim::WallModel::arterial();
+    }
+    let mut env = NavEnv::new(tree, options.clone())?;
+    let path = std::path::PathBuf::from(&dir);
+    let mut h = agents_for(Mode::Hm, task, |name| {
+        PolicyAgent::load(&path, name).map(|a| Box::new(a) as Box<dyn tsm::Agent>)
+    })?;
+    let mut obs = env.reset(task, seed)?;
+    h.reset_all();
+    let mut worst = 0.0f64;
+    for _ in 0..options.limits.max_steps {
+        let decision = env.decision().ok_or("no decision")?.clone();
+        let mut a = [0.0f32; 4];
+        if h.act(&decision, &obs, &mut a).is_err() {
+            a = [f32::NAN; 4];
+        }
+        let out = env.step(&a)?;
+        obs = out.observation;
+        let sim = env.simulator().ok_or("no sim")?;
+        let r = sim.last_report();
+        let st = sim.state();
+        let f = sim.contact_forces_n();
+        let (imax, fmax) = f
+            .iter()
+            .enumerate()
+            .fold((0, 0.0f64), |m, (i, &v)| if v > m.1 { (i, v) } else { m });
+        worst = worst.max(fmax);
+        if out.info.step >= from {
+            let nodes = &st.nodes;
+            let s = &st.arclength_mm;
+            // Grid node i is nodes[i]; force index i is grid node i + 1? print both.
+            let stretch = |e: usize| -> f64 {
+                if e + 1 < nodes.len() && e + 1 < s.len() {
+                    (nodes[e + 1] - nodes[e]).norm() / (s[e + 1] - s[e]).max(1e-12)
+                } else {
+                    f64::NAN
+                }
+            };
+            let bend = |j: usize| -> f64 {
+                if j >= 1 && j + 1 < nodes.len() {
+                    let a = nodes[j] - nodes[j - 1];
+                    let b = nodes[j + 1] - nodes[j];
+                    (a.dot(b) / (a.norm() * b.norm()))
+                        .clamp(-1.0, 1.0)
+                        .acos()
+                        .to_degrees()
+                } else {
+                    f64::NAN
+                }
+            };
+            println!(
+                "{:4} a=[{:5.2} {:5.2} {:5.2} {:5.2}] stage={} ins=[{:.0} {:.0}] st={:?} it={} fmax={:.2} at {} s={:.1} (n={}) strain[{:.3} {:.3}] bend[{:.1} {:.1} {:.1}] pen={:.3} yld={:.3} prox={:.2} dev=[{:.2} {:.2}]",
+                out.info.step,
+                a[0],
+                a[1],
+                a[2],
+                a[3],
+                out.info.decision.stage,
+                sim.insertion_mm(DeviceId::Guidewire),
+                sim.insertion_mm(DeviceId::Catheter),
+                r.status,
+                r.iterations,
+                fmax,
+                imax,
+                s.get(imax).copied().unwrap_or(f64::NAN),
+                nodes.len(),
+                stretch(imax.saturating_sub(1)),
+                stretch(imax),
+                bend(imax.saturating_sub(1)),
+                bend(imax),
+                bend(imax + 1),
+                r.max_penetration_mm,
+                r.max_wall_displacement_mm,
+                r.proximal_force_n,
+                r.device_force_n[0],
+                r.device_force_n[1],
+            );
+        }
+        if out.terminated || out.truncated {
+            break;
+        }
+    }
+    println!("worst {worst:.1} N");
+    Ok(())
+}
