@@ -46,6 +46,8 @@ fn a_rehearsal_reaches_the_target_through_the_firmware() {
     // The expert needs ~40 s of procedure time for A12L; the agents some 280 periods.
     assert!((100..600).contains(&steps), "{steps} steps");
     assert!(r["remaining_path_mm"].as_f64().unwrap() < 10.0);
+    // A tip that follows its wire never trips the stall guard.
+    assert_eq!(report["episodes"][0]["stall_held"], 0);
 }
 
 /// One A12L rehearsal at 5 times real time with `extra` arguments; its episode's JSON.
@@ -139,6 +141,37 @@ fn tracker_faults_and_a_pause_hold_and_the_run_goes_on() {
     assert_eq!(u(&e["holds"]["autonomy"]), 20, "{e}");
     assert_eq!(e["state"], "Running(0)");
     assert_eq!(e["g1_sent"], 60);
+}
+
+/// A camera frozen on one image from period 20 on (fresh stamps, the same tip): the wire's
+/// axis goes on advancing while the tip seen does not move, so the stall guard holds both
+/// devices' advance once the wire is 30 mm beyond the frozen image; the run goes on (no hold,
+/// no fault), and the devices' real progress after the freeze stays within about 30 mm.
+#[test]
+fn a_frozen_tip_image_stops_the_devices_advance_within_30_mm() {
+    let before = rehearse(&["--max-steps", "20"]);
+    let e = rehearse(&["--fault", "camera-frozen@20", "--max-steps", "80"]);
+    assert_eq!(e["state"], "Running(0)", "{e}");
+    assert_eq!(e["g1_sent"], 80);
+    let held = u(&e["stall_held"]);
+    // 30 mm at the agents' ~5 mm per period: held from about period 27 on.
+    assert!((45..=55).contains(&held), "{held} periods held: {e}");
+    for cause in [
+        "tracker",
+        "no_action",
+        "infeasible",
+        "autonomy",
+        "bad_action",
+    ] {
+        assert_eq!(u(&e["holds"][cause]), 0, "{cause}: {e}");
+    }
+    let progress = before["record"]["remaining_path_mm"].as_f64().unwrap()
+        - e["record"]["remaining_path_mm"].as_f64().unwrap();
+    // 30 mm plus the period in which the guard saw it (about 5 mm) and the board's lag.
+    assert!(
+        (20.0..=40.0).contains(&progress),
+        "{progress} mm of path after the freeze"
+    );
 }
 
 /// 2 % of the lines corrupted on the way to the board: those rejected are re-sent; the board

@@ -66,6 +66,8 @@ pub struct LoopStats {
     pub holds: [u32; 5],
     /// Ticks the driver refused (queue full).
     pub queue_full: u32,
+    /// Agent ticks whose wire advance the stall guard held (control README, "Stall guard").
+    pub stall_held: u32,
     /// Controller tick latency of every tick.
     pub latencies: Latencies,
     /// The period at which the controller left `Running` after having run.
@@ -207,6 +209,11 @@ impl ControlLoop {
                 self.stats.holds[i] += 1;
             }
             Commanded::Agent(_) | Commanded::Retract(_) => {
+                if matches!(out.command.commanded, Commanded::Agent(_))
+                    && matches!(out.stall, control::Stall::Stalled { .. })
+                {
+                    self.stats.stall_held += 1;
+                }
                 match self.driver.step(&StepCommand {
                     velocity: out.command.speeds,
                     duration_s: self.dt_s,

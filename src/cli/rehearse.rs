@@ -108,7 +108,9 @@ pub struct Args {
     pub corrupt: f64,
     /// Inject a fault at a control period: `KIND@STEP`, repeatable. Kinds: `camera-stall`
     /// (no frames for 5 periods), `camera-restart` (the tracker restarts: sequence from 1),
-    /// `camera-invalid` (one invalid frame), `nan` (the agent's action is NaN), `board-silent`
+    /// `camera-invalid` (one invalid frame), `camera-frozen` (from then on every frame shows the
+    /// image of that period: the stall guard must hold the wire's advance), `nan` (the agent's
+    /// action is NaN), `board-silent`
     /// (the board stops answering and freezes), `board-disconnect` (the serial link drops),
     /// `pause`, `resume`, `abort`, `retract` (operator commands).
     #[arg(long = "fault", value_parser = parse_fault)]
@@ -142,6 +144,9 @@ pub enum FaultKind {
     CameraRestart,
     /// One frame without valid points.
     CameraInvalid,
+    /// The camera goes on sending fresh frames of the image of that period (a frozen image, or
+    /// a tip jammed where it is): the stall guard must hold the wire's advance.
+    CameraFrozen,
     /// The agent's action is NaN.
     Nan,
     /// The board stops answering (and stops reading).
@@ -163,6 +168,7 @@ fn parse_fault(s: &str) -> Result<(FaultKind, u64), String> {
         "camera-stall" => FaultKind::CameraStall,
         "camera-restart" => FaultKind::CameraRestart,
         "camera-invalid" => FaultKind::CameraInvalid,
+        "camera-frozen" => FaultKind::CameraFrozen,
         "nan" => FaultKind::Nan,
         "board-silent" => FaultKind::BoardSilent,
         "board-disconnect" => FaultKind::BoardDisconnect,
@@ -172,7 +178,7 @@ fn parse_fault(s: &str) -> Result<(FaultKind, u64), String> {
         "retract" => FaultKind::Operator(Command::Retract),
         k => {
             return Err(format!(
-                "{s:?}: unknown fault {k:?} (camera-stall, camera-restart, camera-invalid, nan, \
+                "{s:?}: unknown fault {k:?} (camera-stall, camera-restart, camera-invalid, camera-frozen, nan, \
                  board-silent, board-disconnect, pause, resume, abort, retract)"
             ));
         }
@@ -222,6 +228,8 @@ pub struct Outcome {
     pub holds: [u32; 5],
     /// Ticks the driver refused (queue full).
     pub queue_full: u32,
+    /// Agent ticks whose wire advance the stall guard held.
+    pub stall_held: u32,
     /// Controller tick latency, us: p50, p99, max.
     pub tick_us: [f64; 3],
     /// Wall time of the episode, s.
@@ -281,7 +289,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .with_context(|| format!("rehearsal of {task} on {} seed {seed}", args.anatomy))?;
         let r = &o.record;
         println!(
-            "{} seed {seed}: {} (judge, 3-D truth) after {} control periods ({:.1} s wall), controller {:?}, remaining {:.0} mm; holds: tracker {}, no action {}, infeasible {}, autonomy {}; queue full {}; tick p50 {:.0} us p99 {:.0} us max {:.0} us",
+            "{} seed {seed}: {} (judge, 3-D truth) after {} control periods ({:.1} s wall), controller {:?}, remaining {:.0} mm; holds: tracker {}, no action {}, infeasible {}, autonomy {}; wire advance held by the stall guard {}; queue full {}; tick p50 {:.0} us p99 {:.0} us max {:.0} us",
             task.name(),
             if r.success() { "success" } else { "no success" },
             o.ticks,
@@ -292,6 +300,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             o.holds[1],
             o.holds[2],
             o.holds[3],
+            o.stall_held,
             o.queue_full,
             o.tick_us[0],
             o.tick_us[1],
@@ -330,6 +339,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         "bad_action": o.holds[4],
                     },
                     "queue_full": o.queue_full,
+                    "stall_held": o.stall_held,
                     "tick_us": {"p50": o.tick_us[0], "p99": o.tick_us[1], "max": o.tick_us[2]},
                     "wall_s": o.wall_s,
                     "left_running_at": o.left_running_at,
@@ -772,6 +782,7 @@ fn episode(
     let mut sequence = 0u64;
     let mut stall_until = 0u64;
     let mut invalid_at = None;
+    let mut frozen: Option<[[f64; 2]; 3]> = None;
     let mut stop_position = None;
     let mut statuses = 0u64;
     let mut last_k = 0;
@@ -807,6 +818,9 @@ fn episode(
                 FaultKind::CameraStall => stall_until = at + 5,
                 FaultKind::CameraRestart => sequence = 0,
                 FaultKind::CameraInvalid => invalid_at = Some(at),
+                FaultKind::CameraFrozen => {
+                    frozen = Some(env.info().context("no episode")?.tracked);
+                }
                 FaultKind::Nan => nan.set(true),
                 FaultKind::BoardSilent => handle.with_mut(|m| {
                     let mut f = m.config().faults.clone();
@@ -821,7 +835,10 @@ fn episode(
         let shot = if (k > 0 && rng.random_bool(args.drop)) || k < stall_until {
             None
         } else {
-            let image = env.info().context("no episode")?.tracked;
+            let image = match frozen {
+                Some(f) => f,
+                None => env.info().context("no episode")?.tracked,
+            };
             let mut px = [[0.0; 2]; 3];
             for (o, p) in px.iter_mut().zip(&image) {
                 let q = to_px.to_image(*p)?;
@@ -1001,6 +1018,7 @@ fn episode(
         ticks,
         holds: stats.holds,
         queue_full: stats.queue_full,
+        stall_held: stats.stall_held,
         tick_us: stats.latencies.summary_us(),
         wall_s: t_start.elapsed().as_secs_f64(),
         left_running_at: stats.left_running_at,

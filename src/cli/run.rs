@@ -248,7 +248,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     )?;
     println!(
         "{}: controller {state:?} after {} control periods; holds: tracker {}, no action {}, \
-         infeasible {}, autonomy {}, bad action {}; tip samples rejected {}; recording: {}",
+         infeasible {}, autonomy {}, bad action {}; wire advance held by the stall guard {}; \
+         tip samples rejected {}; recording: {}",
         task.name(),
         stats.ticks,
         stats.holds[0],
@@ -256,6 +257,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         stats.holds[2],
         stats.holds[3],
         stats.holds[4],
+        stats.stall_held,
         io.rejected,
         recording.map_or("none".to_owned(), |p| p.display().to_string()),
     );

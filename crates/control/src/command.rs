@@ -74,6 +74,9 @@ pub struct StageInput<'a> {
     pub position: [f64; ACTION_DIM],
     /// Control period, s.
     pub dt_s: f64,
+    /// The stall guard holds the devices' advance ([`crate::stall`]): the agent's command
+    /// goes through the filter with [`OperatorBound::Stalled`].
+    pub stalled: bool,
 }
 
 /// The command stage: scaling, retraction speed, the filter and the previous command.
@@ -173,7 +176,12 @@ impl CommandStage {
                         Commanded::Hold(HoldCause::BadAction(e))
                     }
                     Ok(desired) => {
-                        let fi = filter_input(desired, OperatorBound::Free);
+                        let bound = if input.stalled {
+                            OperatorBound::Stalled
+                        } else {
+                            OperatorBound::Free
+                        };
+                        let fi = filter_input(desired, bound);
                         self.filtered(fi, autonomy, Commanded::Agent)
                     }
                 }
@@ -232,7 +240,40 @@ mod tests {
             action,
             position: [300.0, 0.0, 300.0, 0.0],
             dt_s: DT,
+            stalled: false,
         }
+    }
+
+    #[test]
+    fn stalled_devices_may_rotate_and_retract_but_not_advance() {
+        let mut s = stage();
+        let mut a = running();
+        let mut i = input(Some(&[0.05, 0.5, 0.05, -0.5]), Gate::Act);
+        i.stalled = true;
+        let c = s.tick(&i, &mut a);
+        // Both 2 mm/s pushes are held at 0; the rotations pass.
+        assert!(
+            c.speeds[0].abs() < 1e-6 && c.speeds[2].abs() < 1e-6,
+            "{:?}",
+            c.speeds
+        );
+        assert!((c.speeds[1] - 90.0).abs() < 1e-6 && (c.speeds[3] + 90.0).abs() < 1e-6);
+        match c.commanded {
+            Commanded::Agent(FilterOutcome::Limited { binding, .. }) => {
+                assert_eq!(
+                    binding & crate::safety::family::STALL,
+                    crate::safety::family::STALL
+                )
+            }
+            other => panic!("expected a projected command, got {other:?}"),
+        }
+        // Pulling back passes unchanged; the run goes on (the guard limits, it does not stop).
+        let mut i = input(Some(&[-0.05, 0.0, -0.05, 0.0]), Gate::Act);
+        i.stalled = true;
+        let c = s.tick(&i, &mut a);
+        assert!((c.speeds[0] + 2.0).abs() < 1e-6, "{:?}", c.speeds);
+        assert!((c.speeds[2] + 2.0).abs() < 1e-6, "{:?}", c.speeds);
+        assert_eq!(a.state(), State::Running(0));
     }
 
     #[test]

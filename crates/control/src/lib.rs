@@ -17,6 +17,7 @@ pub mod observation;
 pub mod perception;
 pub mod safety;
 pub mod scaling;
+pub mod stall;
 pub mod tick;
 
 pub use agent::{AgentLoadError, PipelineMismatch, PolicyAgent, Unused};
@@ -32,4 +33,5 @@ pub use safety::{
     SafetyLimits,
 };
 pub use scaling::{ACTION_DIM, ActionError, ActionScale};
+pub use stall::{Stall, StallConfig, StallConfigError, StallGuard};
 pub use tick::{Controller, Route, TickError, TickInput, TickOutput, TrackedFrame};

@@ -46,6 +46,8 @@ pub mod family {
     pub const GAP: u8 = 8;
     /// The operator mode's bound.
     pub const OPERATOR: u8 = 16;
+    /// The stall guard's bound (no translation may advance: [`crate::stall`]).
+    pub const STALL: u8 = 32;
 }
 
 /// Which constraint families were active at the filtered command (bit set of [`family`]).
@@ -187,6 +189,9 @@ pub enum OperatorBound {
     Free,
     /// Both translations may only retract (speed <= 0); rotations are free.
     RetractOnly,
+    /// The stall guard's bound ([`crate::stall`]): neither translation may advance (speed <=
+    /// 0: the tracked tip does not follow, so no advance is seen); rotations are free.
+    Stalled,
 }
 
 /// One tick's input to the filter.
@@ -406,6 +411,9 @@ impl SafetyFilter {
             );
             if input.operator == OperatorBound::RetractOnly && (i == 0 || i == 2) {
                 tighten(&mut lo, &mut hi, f64::NEG_INFINITY, 0.0, family::OPERATOR);
+            }
+            if input.operator == OperatorBound::Stalled && (i == 0 || i == 2) {
+                tighten(&mut lo, &mut hi, f64::NEG_INFINITY, 0.0, family::STALL);
             }
             t.lo[i] = lo.0;
             t.lo_family[i] = lo.1;
@@ -627,6 +635,7 @@ fn family_name(f: u8) -> &'static str {
         family::POSITION => "soft limit",
         family::GAP => "carriage gap",
         family::OPERATOR => "operator mode",
+        family::STALL => "stall guard",
         _ => "constraint",
     }
 }

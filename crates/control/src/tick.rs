@@ -24,6 +24,10 @@
 //! - The TSM failing to decide faults the run ([`Fault::Perception`]); an agent that cannot act
 //!   faults it ([`Fault::BadAction`], quick stop at once); a NaN or out-of-range action goes to
 //!   the command stage, which holds that tick and faults.
+//! - The stall guard ([`crate::stall`]) watches the wire axis against the tracked tip on every
+//!   frame the agents act on; while it reports a stall neither device may advance (the
+//!   filter's [`crate::OperatorBound::Stalled`]); rotations and retraction go on. It starts afresh with every
+//!   start and resume.
 //! - The target counts as reached when the last stage is active, the localised tip is on the
 //!   route at or past the target's node, and the calibrated tip lies within the target's
 //!   radius of the final target's projection. The image alone is not enough: a tip out of the
@@ -44,6 +48,7 @@ use crate::command::{CommandStage, Commanded, DeviceCommand, StageInput};
 use crate::gate::{FrameInfo, Gate, TrackerGate};
 use crate::perception::{Perceived, Perception};
 use crate::scaling::ACTION_DIM;
+use crate::stall::{Stall, StallConfig, StallGuard};
 
 /// One frame of the tracker: the three guidewire points (tip, 2 mm, 4 mm) in tracker pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -115,6 +120,8 @@ pub struct TickOutput {
     pub error: Option<TickError>,
     /// Operator commands the autonomy state refused (state unchanged by them).
     pub rejected: Vec<Rejected>,
+    /// The stall guard's verdict in force this tick (from the newest frame acted on).
+    pub stall: Stall,
     /// The autonomy state after the tick.
     pub state: State,
 }
@@ -133,11 +140,15 @@ pub struct Controller<P, A> {
     started: Option<usize>,
     /// The previous command as an action (the observation's previous action).
     sent: [f32; ACTION_DIM],
+    stall_guard: StallGuard,
+    /// The guard's verdict on the newest frame acted on.
+    stall: Stall,
 }
 
 impl<P: Projection, A: Agent> Controller<P, A> {
     /// Joins the pieces; the autonomy machine starts idle (a task must be selected and
-    /// started by the operator).
+    /// started by the operator). The stall guard has [`StallConfig::default`]'s thresholds
+    /// ([`Controller::with_stall_guard`] sets others).
     pub fn new(
         calibration: Calibration,
         gate: TrackerGate,
@@ -154,7 +165,17 @@ impl<P: Projection, A: Agent> Controller<P, A> {
             pending: None,
             started: None,
             sent: [0.0; ACTION_DIM],
+            stall_guard: StallGuard::new(StallConfig::default())
+                .expect("the default stall thresholds are valid"),
+            stall: Stall::Moving,
         }
+    }
+
+    /// The same controller with another stall guard.
+    pub fn with_stall_guard(mut self, guard: StallGuard) -> Self {
+        self.stall_guard = guard;
+        self.stall = Stall::Moving;
+        self
     }
 
     /// The autonomy state.
@@ -185,8 +206,13 @@ impl<P: Projection, A: Agent> Controller<P, A> {
                 _ => self.autonomy.command(c, input.now_ns),
             };
             match result {
-                // A start (not a resume) begins a new run: perception starts afresh.
-                Ok(State::Running(_)) if c == Command::Start => self.started = None,
+                // A start (not a resume) begins a new run: perception starts afresh. The stall
+                // guard starts afresh on a resume too: the clinician has seen the devices.
+                Ok(State::Running(_)) if c == Command::Start => {
+                    self.started = None;
+                    self.reset_stall();
+                }
+                Ok(State::Running(_)) if c == Command::Resume => self.reset_stall(),
                 Ok(_) => {}
                 Err(r) => rejected.push(r),
             }
@@ -221,6 +247,7 @@ impl<P: Projection, A: Agent> Controller<P, A> {
                 Acted::Action(p, a) => {
                     perceived = Some(p);
                     action = Some(a);
+                    self.stall = self.stall_guard.observe(input.position[0], points[0]);
                 }
                 Acted::Failed(p, e) => {
                     perceived = p;
@@ -248,6 +275,7 @@ impl<P: Projection, A: Agent> Controller<P, A> {
                 action: action.as_ref().map(|a| a.as_slice()),
                 position: input.position,
                 dt_s: input.dt_s,
+                stalled: matches!(self.stall, Stall::Stalled { .. }),
             },
             &mut self.autonomy,
         );
@@ -263,8 +291,14 @@ impl<P: Projection, A: Agent> Controller<P, A> {
             image_points,
             error,
             rejected,
+            stall: self.stall,
             state: self.autonomy.state(),
         }
+    }
+
+    fn reset_stall(&mut self) {
+        self.stall_guard.reset();
+        self.stall = Stall::Moving;
     }
 
     fn calibrate(&self, f: &TrackedFrame) -> Option<[[f64; 2]; 3]> {

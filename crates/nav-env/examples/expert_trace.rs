@@ -1,6 +1,7 @@
 //! Prints one expert-driven episode step by step (a diagnostic for tuning the expert):
 //! `cargo run --release -p nav-env --example expert_trace -- TASK ANATOMY.json [SEED] [--hm]
-//! [--compliant]` (`--compliant`: the compliant arterial wall, as `hmmarl eval --compliant-walls`).
+//! [--compliant] [--slip]` (`--compliant`: the compliant arterial wall, as `hmmarl eval
+//! --compliant-walls`; `--slip`: the drive slip, as `--drive-slip`).
 
 use nav_env::{EnvOptions, Expert, Mode, NavEnv, Task};
 use rod_sim::DeviceId;
@@ -21,6 +22,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     options.mode = Mode::Hm;
     if args.iter().any(|a| a == "--compliant") {
         options.devices.wall = rod_sim::WallModel::arterial();
+    }
+    if args.iter().any(|a| a == "--slip") {
+        options.sim.drive_grip_n = rod_sim::STUDY_ROBOT_GRIP_N;
     }
     let mut env = NavEnv::new(tree, options.clone())?;
     let mut expert = Expert::new(options.expert);

@@ -350,3 +350,117 @@ fn a_calibrated_tracker_frame_drives_like_the_image() {
         env.step(&x).unwrap();
     }
 }
+
+/// An agent whose action the test sets.
+struct Constant {
+    action: std::rc::Rc<std::cell::Cell<[f32; 4]>>,
+}
+
+impl Agent for Constant {
+    fn name(&self) -> &str {
+        "constant"
+    }
+    fn reset(&mut self) {}
+    fn act(&mut self, _obs: &[f32], action: &mut [f32; 4]) -> Result<(), AgentError> {
+        *action = self.action.get();
+        Ok(())
+    }
+}
+
+#[test]
+fn a_wire_pushed_while_its_tip_stands_still_is_held_by_the_stall_guard() {
+    let mut env = env();
+    let task = Task::Sub(SubTask::A1);
+    env.reset(task, 5).unwrap();
+    let action = std::rc::Rc::new(std::cell::Cell::new([0.5f32, 0.3, 0.0, 0.0]));
+    let agents = Hierarchy::new(
+        (0..SubTask::ALL.len())
+            .map(|_| Constant {
+                action: action.clone(),
+            })
+            .collect(),
+    );
+    let mut c = controller(&env, agents, Calibration::identity());
+    let limit = control::StallConfig::default().advance_mm;
+    // A jammed tip: every frame shows the same points while the axes follow the commands.
+    let still = env.info().unwrap().tracked;
+    let mut position = POSITION;
+    fn run(
+        c: &mut Controller<CArmProjection, Constant>,
+        position: &mut [f64; 4],
+        k: u64,
+        points: [[f64; 2]; 3],
+    ) -> TickOutput {
+        let f = frame(k, points);
+        let out = c.tick(&TickInput {
+            now_ns: k * PERIOD_NS + MS,
+            frame: Some(&f),
+            commands: &[],
+            position: *position,
+            dt_s: DT,
+        });
+        for (p, v) in position.iter_mut().zip(out.command.speeds) {
+            *p += v * DT;
+        }
+        out
+    }
+    let mut k = 0;
+    let mut held_at = None;
+    let mut rotation: Option<f64> = None;
+    while k < 40 {
+        let out = run(&mut c, &mut position, k, still);
+        assert_eq!(
+            out.state,
+            State::Running(0),
+            "the guard limits, it never stops the run"
+        );
+        let advanced = position[0] - POSITION[0];
+        if let control::Stall::Stalled { advance_mm, .. } = out.stall {
+            assert!(advance_mm >= limit && advance_mm < limit + 20.0 * DT + 1e-9);
+            // Held: no advance, the rotation goes on as before.
+            assert!(out.command.speeds[0].abs() < 1e-6, "{:?}", out.command);
+            assert!((out.command.speeds[1] - rotation.unwrap()).abs() < 1e-6);
+            held_at.get_or_insert(advanced);
+        } else {
+            assert!(out.command.speeds[0] > 0.0, "step {k}: {:?}", out.command);
+            assert!(out.command.speeds[1] > 0.0);
+            rotation = Some(out.command.speeds[1]);
+        }
+        k += 1;
+    }
+    let held = held_at.expect("the guard held the wire");
+    assert!(held >= limit && held < limit + 20.0 * DT + 1e-9, "{held}");
+    assert!(
+        (position[0] - POSITION[0] - held).abs() < 1e-6,
+        "no advance once held"
+    );
+    // Pulling back is allowed, and the push after it may take back what was pulled.
+    action.set([-0.5, 0.0, 0.0, 0.0]);
+    let out = run(&mut c, &mut position, k, still);
+    assert!(out.command.speeds[0] < 0.0);
+    action.set([0.5, 0.0, 0.0, 0.0]);
+    let out = run(&mut c, &mut position, k + 1, still);
+    assert!(out.command.speeds[0] > 0.0, "{:?}", out.command);
+    // A tip that moves with the push is never held.
+    let mut c2 = controller(
+        &env,
+        Hierarchy::new(
+            (0..SubTask::ALL.len())
+                .map(|_| Constant {
+                    action: action.clone(),
+                })
+                .collect(),
+        ),
+        Calibration::identity(),
+    );
+    position = POSITION;
+    for k in 0..60u64 {
+        let mut p = still;
+        for q in &mut p {
+            q[1] += 2.5 * k as f64;
+        }
+        let out = run(&mut c2, &mut position, k, p);
+        assert_eq!(out.stall, control::Stall::Moving, "step {k}");
+        assert!(out.command.speeds[0] > 0.0);
+    }
+}
