@@ -26,8 +26,8 @@
 //!   the command stage, which holds that tick and faults.
 //! - The stall guard ([`crate::stall`]) watches the wire axis against the tracked tip on every
 //!   frame the agents act on; while it reports a stall neither device may advance (the
-//!   filter's [`crate::OperatorBound::Stalled`]); rotations and retraction go on. It starts afresh with every
-//!   start and resume.
+//!   filter's [`crate::OperatorBound::Stalled`]); rotations and retraction go on. It starts
+//!   afresh with every start and resume.
 //! - The target counts as reached when the last stage is active, the localised tip is on the
 //!   route at or past the target's node, and the calibrated tip lies within the target's
 //!   radius of the final target's projection. The image alone is not enough: a tip out of the
