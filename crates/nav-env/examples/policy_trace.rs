@@ -1,6 +1,6 @@
 //! Prints one agent-driven episode step by step, with where the largest wall force sits (a
 //! diagnostic for issue 18): `cargo run --release -p nav-env --example policy_trace -- AGENTS
-//! TASK ANATOMY.json [SEED] [--compliant] [--from STEP]`.
+//! TASK ANATOMY.json [SEED] [--compliant] [--slip] [--from STEP]`.
 
 use control::PolicyAgent;
 use nav_env::{EnvOptions, Mode, NavEnv, Task, eval::agents_for};
@@ -28,6 +28,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     options.mode = Mode::Hm;
     if args.iter().any(|a| a == "--compliant") {
         options.devices.wall = rod_sim::WallModel::arterial();
+    }
+    if args.iter().any(|a| a == "--slip") {
+        options.sim.drive_grip_n = rod_sim::STUDY_ROBOT_GRIP_N;
     }
     let mut env = NavEnv::new(tree, options.clone())?;
     let path = std::path::PathBuf::from(&dir);
