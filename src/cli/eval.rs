@@ -152,12 +152,7 @@ fn evaluate(args: RunArgs) -> anyhow::Result<()> {
     let mut options = EnvOptions::evaluation();
     options.devices = super::sim::load_devices(&args.devices)?;
     options.mouth_search = !args.no_mouth_search;
-    if args.compliant_walls {
-        options.devices.wall = rod_sim::WallModel::arterial();
-    }
-    if args.drive_slip {
-        options.sim.drive_grip_n = rod_sim::STUDY_ROBOT_GRIP_N;
-    }
+    let mut options = options.with_walls_and_slip(args.compliant_walls, args.drive_slip);
     options.mode = match args.mode {
         ModeArg::Hm => Mode::Hm,
         ModeArg::Sa => Mode::Sa,

@@ -19,19 +19,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .and_then(|i| args.get(i + 1))
         .and_then(|s| s.parse().ok())
         .unwrap_or(0);
-    let task: Task = Task::all()
-        .into_iter()
-        .find(|t| t.name() == task)
-        .ok_or("unknown task")?;
+    let task: Task = task.parse()?;
     let tree = vessel_tree::VesselTree::load(anatomy)?;
-    let mut options = EnvOptions::evaluation();
+    let has = |flag: &str| args.iter().any(|a| a == flag);
+    let mut options =
+        EnvOptions::evaluation().with_walls_and_slip(has("--compliant"), has("--slip"));
     options.mode = Mode::Hm;
-    if args.iter().any(|a| a == "--compliant") {
-        options.devices.wall = rod_sim::WallModel::arterial();
-    }
-    if args.iter().any(|a| a == "--slip") {
-        options.sim.drive_grip_n = rod_sim::STUDY_ROBOT_GRIP_N;
-    }
     let mut env = NavEnv::new(tree, options.clone())?;
     let path = std::path::PathBuf::from(&dir);
     let mut h = agents_for(Mode::Hm, task, |name| {

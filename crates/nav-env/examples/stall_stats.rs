@@ -43,14 +43,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // `--clamp MM`: emulate the loop's guard: once the wire has advanced MM without tip
     // motion, both translations' advance is held at 0 until the tip moves or the wire goes back.
     let clamp: Option<f64> = values("--clamp").first().map(|s| s.parse()).transpose()?;
-    let mut options = EnvOptions::evaluation();
+    let has = |flag: &str| args.iter().any(|a| a == flag);
+    let mut options =
+        EnvOptions::evaluation().with_walls_and_slip(has("--compliant"), has("--slip"));
     options.mode = Mode::Hm;
-    if args.iter().any(|a| a == "--compliant") {
-        options.devices.wall = rod_sim::WallModel::arterial();
-    }
-    if args.iter().any(|a| a == "--slip") {
-        options.sim.drive_grip_n = rod_sim::STUDY_ROBOT_GRIP_N;
-    }
     let speed = options.sim.max_translation_mm_s;
     let dt = options.sim.control_dt_s;
     for anatomy in &anatomies {

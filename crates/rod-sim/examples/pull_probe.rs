@@ -1,6 +1,6 @@
 //! Push then pull sequences (diagnostic for issue 18): prints the largest wall force and edge
 //! strain per phase. `cargo run --release -p rod-sim --example pull_probe -- ANATOMY [compliant] [slip]`
-use rod_sim::{Action, DeviceAction, DeviceSet, SimParams, Simulator, TubeNetwork, WallModel};
+use rod_sim::{Action, DeviceSet, SimParams, Simulator, TubeNetwork, WallModel};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -41,16 +41,12 @@ fn main() {
         } else {
             [-pull, 1.0, -pull, 0.0]
         };
-        let r = sim.step(&Action {
-            guidewire: DeviceAction {
-                translation_mm_s: 40.0 * a[0],
-                rotation_deg_s: 180.0 * a[1],
-            },
-            catheter: DeviceAction {
-                translation_mm_s: 40.0 * a[2],
-                rotation_deg_s: 180.0 * a[3],
-            },
-        });
+        let r = sim.step(&Action::from_speeds([
+            40.0 * a[0],
+            180.0 * a[1],
+            40.0 * a[2],
+            180.0 * a[3],
+        ]));
         let st = sim.state();
         let mut emax = (0, 0.0f64);
         for e in 0..st.nodes.len() - 1 {

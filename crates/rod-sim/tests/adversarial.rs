@@ -12,7 +12,7 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rod_sim::{Action, DeviceAction, DeviceSet, SimParams, Simulator, TubeNetwork, WallModel};
+use rod_sim::{Action, DeviceSet, SimParams, Simulator, TubeNetwork, WallModel};
 
 const STEPS: usize = 1500;
 const BOUND_N: f64 = 100.0;
@@ -50,16 +50,12 @@ fn run(anatomy: &str, pattern: Pattern, wall: WallModel, seed: u64, grip: [f64; 
             Pattern::PushThenPull if k < STEPS / 2 => [1.0, 0.25 * u(), 1.0, 0.0],
             Pattern::PushThenPull => [-0.15, 1.0, -0.15, 0.0],
         };
-        let r = sim.step(&Action {
-            guidewire: DeviceAction {
-                translation_mm_s: 40.0 * a[0],
-                rotation_deg_s: 180.0 * a[1],
-            },
-            catheter: DeviceAction {
-                translation_mm_s: 40.0 * a[2],
-                rotation_deg_s: 180.0 * a[3],
-            },
-        });
+        let r = sim.step(&Action::from_speeds([
+            40.0 * a[0],
+            180.0 * a[1],
+            40.0 * a[2],
+            180.0 * a[3],
+        ]));
         let walls = if wall.is_compliant() {
             "compliant"
         } else {

@@ -94,6 +94,20 @@ pub struct EnvOptions {
 }
 
 impl EnvOptions {
+    /// The same options with the compliant arterial wall (`hmmarl eval --compliant-walls`,
+    /// rod-sim README "Compliant wall") and/or the study robot's drive slip (`--drive-slip`,
+    /// `rod_sim::STUDY_ROBOT_GRIP_N`); both together are the simulator's physical setting
+    /// (rod-sim README, "Drive slip"). `false` leaves that part as it is.
+    pub fn with_walls_and_slip(mut self, compliant_walls: bool, drive_slip: bool) -> Self {
+        if compliant_walls {
+            self.devices.wall = rod_sim::WallModel::arterial();
+        }
+        if drive_slip {
+            self.sim.drive_grip_n = rod_sim::STUDY_ROBOT_GRIP_N;
+        }
+        self
+    }
+
     /// The study's evaluation setting: realistic devices, default view, 1500 steps, eval split,
     /// HM-MARL, no randomisation.
     pub fn evaluation() -> Self {
