@@ -52,12 +52,7 @@ pub(crate) fn evaluate(
     };
     options.devices = convert::devices(&devices)?;
     options.mouth_search = mouth_search;
-    if compliant_walls {
-        options.devices.wall = rod_sim::WallModel::arterial();
-    }
-    if drive_slip {
-        options.sim.drive_grip_n = rod_sim::STUDY_ROBOT_GRIP_N;
-    }
+    let mut options = options.with_walls_and_slip(compliant_walls, drive_slip);
     if let Some(m) = max_steps {
         if m == 0 {
             return Err(EnvConfigError::new_err("max_steps must be at least 1"));
