@@ -22,6 +22,8 @@ mod error;
 pub mod eval;
 pub mod expert;
 pub mod metrics;
+/// The robot loop's stall guard thresholds ([`EnvOptions::stall_guard`]).
+pub use control::StallConfig;
 /// The observation builder, shared with the robot loop (it lives in `control`).
 pub use control::observation;
 pub mod render;

@@ -85,6 +85,9 @@ pub(crate) struct EnvSpec {
     mouth_search: bool,
     compliant_walls: bool,
     drive_grip_n: [f64; 2],
+    /// The robot loop's stall guard, `[advance_mm, min_tip_motion_mm]` (absent: off).
+    #[serde(default)]
+    stall_guard: Option<[f64; 2]>,
     max_penetration_mm: f64,
     start_state_steps: u32,
     expert_in_info: bool,
@@ -112,6 +115,7 @@ impl Default for EnvSpec {
             mouth_search: o.mouth_search,
             compliant_walls: false,
             drive_grip_n: o.sim.drive_grip_n,
+            stall_guard: None,
             max_penetration_mm: o.max_penetration_mm,
             start_state_steps: o.start_state_steps,
             expert_in_info: false,
@@ -192,6 +196,20 @@ impl EnvSpec {
             }
         }
         o.sim.drive_grip_n = self.drive_grip_n;
+        if let Some([advance, motion]) = self.stall_guard {
+            let config = nav_env::StallConfig {
+                advance_mm: advance,
+                min_tip_motion_mm: motion,
+            };
+            config.validate().map_err(|e| {
+                config_error(
+                    "stall_guard",
+                    format!("({advance}, {motion})"),
+                    &format!("{e} (expected (advance_mm, min_tip_motion_mm))"),
+                )
+            })?;
+            o.stall_guard = Some(config);
+        }
         for (field, v) in [
             ("carm_lao_deg", self.carm_lao_deg),
             ("carm_cranial_deg", self.carm_cranial_deg),
@@ -601,6 +619,7 @@ fn info_dict<'py>(py: Python<'py>, env: &NavEnv, row: &Row) -> PyResult<Bound<'p
         PyArray1::from_slice(py, &i.device_force_n),
     )?;
     d.set_item("slipped", PyArray1::from_slice(py, &i.slipped))?;
+    d.set_item("stall_held", i.stall_held)?;
     d.set_item("wall_displacement_mm", i.wall_displacement_mm)?;
     d.set_item("tip_region", i.tip_region.name())?;
     d.set_item("active", i.active.name())?;
@@ -782,6 +801,7 @@ impl InfoColumns {
             Column::new(py, "localisation_agrees", n, &[], |r, o| {
                 o[0] = r.info.localisation_agrees
             }),
+            Column::new(py, "stall_held", n, &[], |r, o| o[0] = r.info.stall_held),
             Column::new(py, "reset_hidden_state", n, &[], |r, o| {
                 o[0] = r.info.decision.reset_hidden_state
             }),

@@ -144,3 +144,25 @@ def test_compliant_walls_and_drive_grip_options() -> None:
     with pytest.raises(hmmarl.EnvConfigError, match="drive_grip_n"):
         hmmarl.EnvConfig(drive_grip_n=2.0)
     assert hmmarl.EnvConfig().drive_grip_n == (0.0, 0.0)
+
+
+def test_stall_guard_option_holds_a_push_and_is_off_by_default() -> None:
+    # A guard that a full-speed push trips: 10 mm of wire must move the tip 9.5 mm in the image.
+    guarded = hmmarl.NavEnv(task="A1", stall_guard=(10.0, 9.5))
+    plain = hmmarl.NavEnv(task="A1")
+    held = 0
+    for env in (guarded, plain):
+        env.reset(seed=0)
+    push = np.array([1.0, 0.2, 1.0, 0.0], dtype=np.float32)
+    for _ in range(120):
+        _, _, term, trunc, info = guarded.step(push)
+        held += bool(info["stall_held"])
+        _, _, p_term, p_trunc, plain_info = plain.step(push)
+        assert plain_info["stall_held"] is False
+        if term or trunc or p_term or p_trunc:
+            break
+    assert held > 0
+    for bad in ((10.0, 10.0), (0.0, -1.0), 30.0):
+        with pytest.raises(hmmarl.EnvConfigError, match="stall_guard"):
+            hmmarl.EnvConfig(stall_guard=bad)
+    assert hmmarl.EnvConfig().stall_guard is None

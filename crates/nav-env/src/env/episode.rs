@@ -59,6 +59,10 @@ pub(super) struct Episode {
     /// The 3-D truth node of the tip, followed with continuity.
     pub(super) truth: NodeId,
     pub(super) scratch: Scratch,
+    /// The stall guard ([`crate::EnvOptions::stall_guard`]), its verdict on the latest tracked
+    /// frame, and the wire axis: the commanded wire advance summed over the steps (a slipping
+    /// drive still turns).
+    pub(super) stall: Option<(control::StallGuard, bool, f64)>,
 }
 
 impl NavEnv {
@@ -237,7 +241,16 @@ impl NavEnv {
             // No solve has run in this episode yet (a start state is restored as it was).
             solver_status: SolveStatus::Converged,
             tracked,
+            stall_held: false,
         };
+        // Checked when the environment was made (`NavEnv::with_anatomies`).
+        let stall = o
+            .stall_guard
+            .and_then(|c| control::StallGuard::new(c).ok())
+            .map(|mut guard| {
+                guard.observe(0.0, tracked[0]);
+                (guard, false, 0.0)
+            });
         self.episode = Some(Episode {
             task,
             seed,
@@ -263,6 +276,7 @@ impl NavEnv {
             last_info: info,
             truth,
             scratch,
+            stall,
         });
         Ok(obs)
     }

@@ -108,6 +108,14 @@ impl NavEnv {
             options.max_penetration_mm,
             options.max_penetration_mm > 0.0,
         )?;
+        if let Some(c) = options.stall_guard {
+            check("stall_guard.advance_mm", c.advance_mm, c.advance_mm > 0.0)?;
+            check(
+                "stall_guard.min_tip_motion_mm",
+                c.min_tip_motion_mm,
+                c.min_tip_motion_mm > 0.0 && c.min_tip_motion_mm < c.advance_mm,
+            )?;
+        }
         for (field, range) in [
             ("friction_range", r.friction_range),
             ("stiffness_scale_range", r.stiffness_scale_range),

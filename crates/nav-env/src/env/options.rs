@@ -91,6 +91,11 @@ pub struct EnvOptions {
     /// slow pushes can enter side branches. Off reproduces results made before it was the
     /// default.
     pub mouth_search: bool,
+    /// The robot loop's stall guard (`control::StallGuard`, control README "Stall guard")
+    /// applied to the agent's actions: once the commanded wire advance is `advance_mm` beyond
+    /// where the tracked tip last moved, both translations are held at <= 0, as the loop's
+    /// safety filter holds them. `None` (the default): actions go to the simulator as given.
+    pub stall_guard: Option<control::StallConfig>,
 }
 
 impl EnvOptions {
@@ -127,6 +132,7 @@ impl EnvOptions {
             max_penetration_mm: 3.0,
             start_state_steps: 1500,
             mouth_search: true,
+            stall_guard: None,
         }
     }
 

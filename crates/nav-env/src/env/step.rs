@@ -66,6 +66,10 @@ pub struct StepInfo {
     /// The tracked image points the observation was built from `[tip, 2 mm, 4 mm]` (f32
     /// precision, as a `TrackedTip` carries them).
     pub tracked: [[f64; 2]; 3],
+    /// Whether the stall guard ([`crate::EnvOptions::stall_guard`]) held this step's advance
+    /// (the action asked to advance a device while the guard reported a stall).
+    #[serde(default)]
+    pub stall_held: bool,
 }
 
 /// One step's result (Gymnasium style).
@@ -101,7 +105,18 @@ impl NavEnv {
             return Err(NavError::NoEpisode);
         }
         let mut failure = None;
-        let command = simulator_action(e.sim.params(), action).unwrap_or_else(|| {
+        // The robot loop's stall guard: while stalled, no translation may advance.
+        let mut held = *action;
+        let mut stall_held = false;
+        if let Some((_, true, _)) = e.stall {
+            for i in [0, 2] {
+                if held[i] > 0.0 {
+                    held[i] = 0.0;
+                    stall_held = true;
+                }
+            }
+        }
+        let command = simulator_action(e.sim.params(), &held).unwrap_or_else(|| {
             failure = Some(Failure::Agent);
             Action::default()
         });
@@ -145,6 +160,13 @@ impl NavEnv {
             e.last_tracked
         };
         e.last_tracked = tracked;
+        if let Some((guard, stalled, axis)) = e.stall.as_mut() {
+            *axis += command.guidewire.translation_mm_s * e.sim.params().control_dt_s;
+            *stalled = matches!(
+                guard.observe(*axis, tracked[0]),
+                control::Stall::Stalled { .. }
+            );
+        }
         let tree_err = |source| NavError::Tree {
             anatomy: e.world.tree.name().to_owned(),
             source,
@@ -190,6 +212,7 @@ impl NavEnv {
             decision: decision.clone(),
             solver_status: report.status,
             tracked,
+            stall_held,
         };
         e.decision = decision;
         e.last_info = info.clone();

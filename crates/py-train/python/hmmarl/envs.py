@@ -144,6 +144,12 @@ class EnvConfig:
     #: 0 (the default) turns slipping off; (2.0, 4.0) is the study robot (rod-sim README,
     #: "Drive slip").
     drive_grip_n: tuple[float, float] = (0.0, 0.0)
+    #: The robot loop's stall guard as ``(advance_mm, min_tip_motion_mm)``: once the commanded
+    #: wire advance is ``advance_mm`` beyond where the tracked tip last moved
+    #: ``min_tip_motion_mm``, both translations are held at <= 0 (control README, "Stall
+    #: guard"; the robot's default is ``(30.0, 2.0)``); ``None`` (the default): off.
+    #: ``info["stall_held"]`` says when it held a step.
+    stall_guard: tuple[float, float] | None = None
     #: A device penetrating the wall by more than this has left the tree (failure), mm.
     max_penetration_mm: float = 3.0
     #: Steps the expert may take to drive to an A2/A3 start point before the devices are placed
@@ -172,6 +178,14 @@ class EnvConfig:
                 "option `drive_grip_n` is invalid: expected a pair (wire, catheter)"
             )
         object.__setattr__(self, "drive_grip_n", grip)
+        if self.stall_guard is not None:
+            guard = _range("stall_guard", self.stall_guard)
+            if guard is None or not (0.0 < guard[1] < guard[0]):
+                raise EnvConfigError(
+                    f"option `stall_guard` = {self.stall_guard!r} is invalid: expected None or "
+                    "(advance_mm, min_tip_motion_mm) with 0 < min_tip_motion_mm < advance_mm"
+                )
+            object.__setattr__(self, "stall_guard", guard)
         anatomy = self.anatomy
         if isinstance(anatomy, (str, os.PathLike)):
             names: tuple[str, ...] = (os.fspath(anatomy),)
@@ -226,6 +240,7 @@ class EnvConfig:
                 "mouth_search": self.mouth_search,
                 "compliant_walls": self.compliant_walls,
                 "drive_grip_n": list(self.drive_grip_n),
+                "stall_guard": None if self.stall_guard is None else list(self.stall_guard),
                 "max_penetration_mm": float(self.max_penetration_mm),
                 "start_state_steps": self.start_state_steps,
                 "expert_in_info": self.expert_in_info,
