@@ -41,7 +41,7 @@ impl Default for StallConfig {
     /// 30 mm of wire advance without 2 mm of tip motion (control README, "Stall guard": the
     /// privileged expert needs up to 19 mm with the rigid wall and 38 mm with the compliant
     /// wall and slipping drives; held at 30 mm, the shipped agents lose at most two episodes in
-    /// twenty on a task and gain two on patient-01).
+    /// twenty on a task).
     fn default() -> Self {
         Self {
             advance_mm: 30.0,

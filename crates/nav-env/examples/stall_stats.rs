@@ -40,13 +40,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let episodes: u64 = values("--episodes").first().map_or(Ok(10), |s| s.parse())?;
     let motion: f64 = values("--motion").first().map_or(Ok(2.0), |s| s.parse())?;
-    // `--clamp MM`: emulate the loop's guard: once the wire has advanced MM without tip
-    // motion, both translations' advance is held at 0 until the tip moves or the wire goes back.
+    // `--clamp MM`: the loop's guard in the environment (`EnvOptions::stall_guard`): once the
+    // wire has advanced MM without tip motion, both translations' advance is held at 0 until
+    // the tip moves or the wire goes back.
     let clamp: Option<f64> = values("--clamp").first().map(|s| s.parse()).transpose()?;
     let has = |flag: &str| args.iter().any(|a| a == flag);
     let mut options =
         EnvOptions::evaluation().with_walls_and_slip(has("--compliant"), has("--slip"));
     options.mode = Mode::Hm;
+    options.stall_guard = clamp.map(|advance_mm| StallConfig {
+        advance_mm,
+        min_tip_motion_mm: motion,
+    });
     let speed = options.sim.max_translation_mm_s;
     let dt = options.sim.control_dt_s;
     for anatomy in &anatomies {
@@ -77,11 +82,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     advance_mm: 1e9,
                     min_tip_motion_mm: motion,
                 })?;
-                let mut limiter = StallGuard::new(StallConfig {
-                    advance_mm: clamp.unwrap_or(1e9),
-                    min_tip_motion_mm: motion,
-                })?;
-                let mut stalled = false;
                 let mut clamped = 0u32;
                 let mut axis = 0.0f64;
                 let mut worst_failing_step = 0u32;
@@ -97,22 +97,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             a
                         }
                     };
-                    let mut a = a;
-                    if stalled && (a[0] > 0.0 || a[2] > 0.0) {
-                        a[0] = a[0].min(0.0);
-                        a[2] = a[2].min(0.0);
-                        clamped += 1;
-                    }
                     let before = guard.advance_without_motion_mm();
                     let out = env.step(&a)?;
                     obs = out.observation;
-                    // The axis moves as commanded (a slipping drive still turns).
-                    axis += f64::from(a[0]).clamp(-1.0, 1.0) * speed * dt;
+                    clamped += u32::from(out.info.stall_held);
+                    // The axis moves as commanded (a slipping drive still turns), by what the
+                    // guard let through.
+                    let wire = f64::from(a[0]).clamp(-1.0, 1.0);
+                    let wire = if out.info.stall_held {
+                        wire.min(0.0)
+                    } else {
+                        wire
+                    };
+                    axis += wire * speed * dt;
                     guard.observe(axis, out.info.tracked[0]);
-                    stalled = matches!(
-                        limiter.observe(axis, out.info.tracked[0]),
-                        control::Stall::Stalled { .. }
-                    );
                     if guard.advance_without_motion_mm() > before {
                         worst_failing_step = out.info.step;
                     }
