@@ -61,6 +61,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     f64::NAN
                 }
             };
+            // The lumen piece each node around the largest force was last found in: a node
+            // assigned to another vessel than its neighbours is a tunnelled node.
+            let pieces = |j: usize| -> String {
+                let names = sim.lumen().branches();
+                (j.saturating_sub(2)..(j + 3).min(st.hints.len()))
+                    .map(|i| {
+                        let h = st.hints[i];
+                        format!("{}:{}", names[h.branch as usize].name, h.segment)
+                    })
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            };
             let bend = |j: usize| -> f64 {
                 if j >= 1 && j + 1 < nodes.len() {
                     let a = nodes[j] - nodes[j - 1];
@@ -74,7 +86,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             };
             println!(
-                "{:4} a=[{:5.2} {:5.2} {:5.2} {:5.2}] stage={} ins=[{:.0} {:.0}] st={:?} it={} fmax={:.2} at {} s={:.1} (n={}) strain[{:.3} {:.3}] bend[{:.1} {:.1} {:.1}] pen={:.3} yld={:.3} prox={:.2} dev=[{:.2} {:.2}]",
+                "{:4} a=[{:5.2} {:5.2} {:5.2} {:5.2}] stage={} ins=[{:.0} {:.0}] st={:?} it={} fmax={:.2} at {} s={:.1} (n={}) strain[{:.3} {:.3}] bend[{:.1} {:.1} {:.1}] pen={:.3} yld={:.3} prox={:.2} dev=[{:.2} {:.2}] lumen[{}]",
                 out.info.step,
                 a[0],
                 a[1],
@@ -99,6 +111,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 r.proximal_force_n,
                 r.device_force_n[0],
                 r.device_force_n[1],
+                pieces(imax),
             );
         }
         if out.terminated || out.truncated {

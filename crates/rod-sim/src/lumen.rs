@@ -75,6 +75,18 @@ pub trait Lumen {
     fn query_joined(&self, p: V3, hint: LumenHint) -> LumenHit {
         self.query(p, hint)
     }
+    /// [`Lumen::query`] (or [`Lumen::query_joined`] with `joined`) without any fallback beyond
+    /// the local search from `hint`: for a point known to lie next to the hint's piece, such
+    /// as the guess for new wire just beyond the old tip. There a global scan reassigned wire
+    /// pushed past a vessel's closed end to a vessel running beside it, and the barrier then
+    /// held it there (rod-sim README, "Tunnelled nodes"). The default is the plain query.
+    fn query_local(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
+        if joined {
+            self.query_joined(p, hint)
+        } else {
+            self.query(p, hint)
+        }
+    }
     /// Where devices enter.
     fn entry(&self) -> Entry;
     /// The wall class of the piece a query's `hint` names (for its mechanics, see
@@ -90,6 +102,9 @@ impl<T: Lumen + ?Sized> Lumen for &T {
     }
     fn query_joined(&self, p: V3, hint: LumenHint) -> LumenHit {
         (**self).query_joined(p, hint)
+    }
+    fn query_local(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
+        (**self).query_local(p, hint, joined)
     }
     fn entry(&self) -> Entry {
         (**self).entry()
@@ -359,6 +374,10 @@ impl Segment {
 
 /// Half width of the local search window, segments.
 const WINDOW: i64 = 4;
+
+/// How far outside the local search's best piece a point must be before a global scan may
+/// reassign it, mm ([`Lumen::query`]; [`Lumen::query_local`] never scans globally).
+const GLOBAL_SCAN_MM: f64 = 2.0;
 
 /// Why a tube network could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -789,8 +808,9 @@ fn nearest_segment(b: &TubeBranch, p: V3) -> (usize, f64) {
     best
 }
 
-impl Lumen for TubeNetwork {
-    fn query(&self, p: V3, hint: LumenHint) -> LumenHit {
+impl TubeNetwork {
+    /// The local search from `hint`, re-centred on the best piece a few times.
+    fn recentred(&self, p: V3, hint: LumenHint) -> (LumenHit, f64) {
         let (mut hit, mut clearance) = self.local(p, hint);
         // Re-centre a few times so that a node that moved several segments is still found.
         for _ in 0..4 {
@@ -804,13 +824,30 @@ impl Lumen for TubeNetwork {
             hit = h2;
             clearance = c2;
         }
-        if clearance < -2.0 {
+        (hit, clearance)
+    }
+}
+
+impl Lumen for TubeNetwork {
+    fn query(&self, p: V3, hint: LumenHint) -> LumenHit {
+        let (hit, clearance) = self.recentred(p, hint);
+        if clearance < -GLOBAL_SCAN_MM {
             let g = self.global(p);
             if g.clearance(p) > clearance {
                 return g;
             }
         }
         hit
+    }
+
+    fn query_local(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
+        let (hit, _) = self.recentred(p, hint);
+        if joined {
+            self.segment_hit(hit.hint.branch as usize, hit.hint.segment as usize, p, true)
+                .0
+        } else {
+            hit
+        }
     }
 
     fn query_joined(&self, p: V3, hint: LumenHint) -> LumenHit {

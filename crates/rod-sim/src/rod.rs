@@ -448,11 +448,10 @@ impl RodSolver {
                 continue;
             }
             self.query_at[i] = x[i];
-            let hit: LumenHit = if joined {
-                lumen.query_joined(x[i], hints[i])
-            } else {
-                lumen.query(x[i], hints[i])
-            };
+            // Local search only: within a solve a node moves continuously from where the
+            // substep's guess put it, and a global scan let iterates overshooting a vessel's
+            // blind end jump into a vessel beside it (README, "Tunnelled nodes").
+            let hit: LumenHit = lumen.query_local(x[i], hints[i], joined);
             hints[i] = hit.hint;
             let finite = hit.radius_mm.is_finite();
             let soft = if finite {
@@ -512,7 +511,7 @@ impl RodSolver {
         }
         let mut outside = false;
         for i in p.fixed..x.len() {
-            let hit = lumen.query_joined(x[i], hints[i]);
+            let hit = lumen.query_local(x[i], hints[i], true);
             hints[i] = hit.hint;
             if !hit.radius_mm.is_finite() {
                 continue;

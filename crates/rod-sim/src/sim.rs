@@ -11,7 +11,7 @@
 //! (each node's anchor is where its material was) and solves one incremental potential.
 
 use crate::device::{DeviceId, DeviceSet};
-use crate::lumen::{Entry, Lumen, LumenHint};
+use crate::lumen::{Entry, Lumen, LumenHint, LumenHit};
 use crate::rod::{
     MIN_ALLOWANCE_MM, RodProblem, RodSolver, SolveStatus, SolverParams, allowance, stretch_force,
 };
@@ -91,6 +91,11 @@ pub struct SimParams {
     /// where it was: the drive's rollers slip instead of stuffing in length the solve cannot
     /// place (crate README, "Drive slip").
     pub drive_grip_n: [f64; 2],
+    /// With a compliant wall, how many times a substep whose solve does not converge may be
+    /// split in two and solved again from the state before it (0: never; the rigid wall never
+    /// splits, so its results stay bit for bit those of its lagged schedule). Crate README,
+    /// "Split substeps".
+    pub split_depth: u32,
 }
 
 impl Default for SimParams {
@@ -106,6 +111,7 @@ impl Default for SimParams {
             projection_threshold_mm: 0.05,
             solver: SolverParams::default(),
             drive_grip_n: [0.0; 2],
+            split_depth: 2,
         }
     }
 }
@@ -227,6 +233,8 @@ struct Work {
     solver: RodSolver,
     /// The state before a substep, for solving it again when a device slips.
     saved: SimState,
+    /// The state before a substep at each split depth, for solving it again in halves.
+    split_saved: Vec<SimState>,
 }
 
 /// The simulator. Pure: no I/O, clock, threads or global state; same inputs give the same bits.
@@ -494,37 +502,7 @@ impl<L: Lumen> Simulator<L> {
                 self.state.rotation_rad[0] + rot_inc[0],
                 self.state.rotation_rad[1] + rot_inc[1],
             ];
-            let before = self.state.insertion_mm;
-            let grip = p.drive_grip_n;
-            let slips = |r: &StepReport, d: usize| {
-                let g = grip[d];
-                let moved = ins[d] - before[d];
-                g > 0.0
-                    && g.is_finite()
-                    && ((moved > 0.0 && r.device_force_n[d] > g)
-                        || (moved < 0.0 && r.device_force_n[d] < -g))
-            };
-            if self.grip_check {
-                self.work.saved.clone_from(&self.state);
-            }
-            let mut r = self.substep(ins, rot, true);
-            if self.grip_check && (slips(&r, 0) || slips(&r, 1)) {
-                // The drive cannot transmit that force: the device stays where it was in its
-                // drive (its rollers slip) and the substep is solved again without its move.
-                let held = [slips(&r, 0), slips(&r, 1)];
-                let mut ins = ins;
-                for d in 0..2 {
-                    if held[d] {
-                        lost[d] += ins[d] - before[d];
-                        ins[d] = before[d];
-                        report.slipped[d] = true;
-                    }
-                }
-                let iterations = r.iterations;
-                self.state.clone_from(&self.work.saved);
-                r = self.substep(ins, rot, true);
-                r.iterations += iterations;
-            }
+            let r = self.split_substep(ins, rot, &mut lost, &mut report.slipped, 0);
             if r.status.severity() > report.status.severity() {
                 report.status = r.status;
             }
@@ -540,6 +518,108 @@ impl<L: Lumen> Simulator<L> {
         self.state.steps += 1;
         self.last = report;
         report
+    }
+
+    /// One substep to `(ins, rot)` with the drives' grip applied; with a compliant wall, a
+    /// substep whose solve does not converge (capped or `Recovered`) is solved again from the
+    /// state before it as two half substeps, up to [`SimParams::split_depth`] times over
+    /// (crate README, "Split substeps"): a smaller move lets the walls frozen after the
+    /// solve's first iterations match where the nodes end, so the reported forces are those of
+    /// an equilibrium instead of a capped iterate's.
+    fn split_substep(
+        &mut self,
+        ins: [f64; 2],
+        rot: [f64; 2],
+        lost: &mut [f64; 2],
+        slipped: &mut [bool; 2],
+        depth: u32,
+    ) -> StepReport {
+        let split = depth < self.params.split_depth && self.devices.wall.is_compliant();
+        if !split {
+            return self.grip_substep(ins, rot, lost, slipped);
+        }
+        let d = depth as usize;
+        if self.work.split_saved.len() <= d {
+            self.work.split_saved.resize_with(d + 1, SimState::default);
+        }
+        self.work.split_saved[d].clone_from(&self.state);
+        let lost_before = *lost;
+        let slipped_before = *slipped;
+        let first = self.grip_substep(ins, rot, lost, slipped);
+        if first.status == SolveStatus::Converged {
+            return first;
+        }
+        std::mem::swap(&mut self.state, &mut self.work.split_saved[d]);
+        *lost = lost_before;
+        *slipped = slipped_before;
+        let before_ins = self.state.insertion_mm;
+        let before_rot = self.state.rotation_rad;
+        let half = |a: [f64; 2], b: [f64; 2]| [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])];
+        let lost_start = *lost;
+        let a = self.split_substep(
+            half(before_ins, ins),
+            half(before_rot, rot),
+            lost,
+            slipped,
+            depth + 1,
+        );
+        // What the first half lost to slipping comes off the second half's target too.
+        let target = [
+            ins[0] - (lost[0] - lost_start[0]),
+            ins[1] - (lost[1] - lost_start[1]),
+        ];
+        let mut b = self.split_substep(target, rot, lost, slipped, depth + 1);
+        if a.status.severity() > b.status.severity() {
+            b.status = a.status;
+        }
+        b.iterations += a.iterations + first.iterations;
+        b.max_penetration_mm = b.max_penetration_mm.max(a.max_penetration_mm);
+        b.max_wall_displacement_mm = b.max_wall_displacement_mm.max(a.max_wall_displacement_mm);
+        b
+    }
+
+    /// One substep to `(ins, rot)`; a device whose drive would have to push or pull harder
+    /// than its grip is held where it was and the substep solved again without its move.
+    fn grip_substep(
+        &mut self,
+        ins: [f64; 2],
+        rot: [f64; 2],
+        lost: &mut [f64; 2],
+        slipped: &mut [bool; 2],
+    ) -> StepReport {
+        let p = self.params;
+        let before = self.state.insertion_mm;
+        let grip = p.drive_grip_n;
+        let slips = |r: &StepReport, d: usize| {
+            let g = grip[d];
+            let moved = ins[d] - before[d];
+            g > 0.0
+                && g.is_finite()
+                && ((moved > 0.0 && r.device_force_n[d] > g)
+                    || (moved < 0.0 && r.device_force_n[d] < -g))
+        };
+        if self.grip_check {
+            self.work.saved.clone_from(&self.state);
+        }
+        let mut r = self.substep(ins, rot, true);
+        if self.grip_check && (slips(&r, 0) || slips(&r, 1)) {
+            // The drive cannot transmit that force: the device stays where it was in its
+            // drive (its rollers slip) and the substep is solved again without its move.
+            let held = [slips(&r, 0), slips(&r, 1)];
+            let mut ins = ins;
+            for d in 0..2 {
+                if held[d] {
+                    lost[d] += ins[d] - before[d];
+                    ins[d] = before[d];
+                    slipped[d] = true;
+                }
+            }
+            let iterations = r.iterations;
+            self.state.clone_from(&self.work.saved);
+            r = self.substep(ins, rot, true);
+            r.iterations += iterations;
+        }
+        r
     }
 
     /// Places both devices along `path` (a polyline starting at the entry, e.g. a centerline
@@ -713,8 +793,23 @@ impl<L: Lumen> Simulator<L> {
                 lumen.query(x, hint)
             }
         };
+        // New material beyond the old tip is guessed along the old tip's direction, up to a
+        // substep's advance (5.3 mm at full speed) beyond it: past a vessel's closed end that
+        // guess lies outside every lumen, and only the local search from the old tip's piece
+        // keeps it in that vessel (README, "Tunnelled nodes").
+        let old_tip = old_s.last().copied().unwrap_or(0.0);
         for i in 2..n {
-            let hit = query(&self.lumen, w.x[i], w.hints[i]);
+            let hit = if w.grid[i - 1] > old_tip + 1e-9 {
+                new_material_hit(
+                    &self.lumen,
+                    joined,
+                    (w.x[i - 1], w.hints[i - 1]),
+                    w.x[i],
+                    w.hints[i],
+                )
+            } else {
+                query(&self.lumen, w.x[i], w.hints[i])
+            };
             w.hints[i] = hit.hint;
             if hit.radius_mm.is_finite() {
                 let (_, allowed) = allowance(&self.lumen, &self.devices.wall, &hit, w.radius[i]);
@@ -778,7 +873,8 @@ impl<L: Lumen> Simulator<L> {
         let mut max_pen = 0.0f64;
         let mut max_yield = 0.0f64;
         for i in 2..n {
-            let hit = query(&self.lumen, w.x[i], w.hints[i]);
+            // Local search only, as inside the solve (README, "Tunnelled nodes").
+            let hit = self.lumen.query_local(w.x[i], w.hints[i], joined);
             w.hints[i] = hit.hint;
             if !hit.radius_mm.is_finite() {
                 continue;
@@ -958,4 +1054,54 @@ fn curve_point_raw(cum: &[f64], path: &[V3], v: f64) -> V3 {
         0.0
     };
     path[k - 1].lerp(path[k], t)
+}
+
+/// How far outside every lumen the straight path between two neighbouring nodes may pass
+/// before a new node's reassignment to another vessel counts as a tunnel through a wall, mm.
+const TUNNEL_TOLERANCE_MM: f64 = 0.5;
+
+/// The piece for a node of new material at `x` (hint `hint`: the old tip's), its neighbour
+/// towards the entry at `prev`: the local search's piece, or the whole network's best piece
+/// where the local one leaves `x` more than 2 mm outside and the straight path from the
+/// neighbour to `x` stays inside the lumen. A path through the wall between two vessels (wire
+/// pushed past the closed end of an internal carotid into the external carotid beside it) is a
+/// tunnel the barrier would then hold (README, "Tunnelled nodes").
+fn new_material_hit<L: Lumen>(
+    lumen: &L,
+    joined: bool,
+    prev: (V3, LumenHint),
+    x: V3,
+    hint: LumenHint,
+) -> LumenHit {
+    let local = lumen.query_local(x, hint, joined);
+    if local.clearance(x) >= -2.0 {
+        return local;
+    }
+    let any = if joined {
+        lumen.query_joined(x, hint)
+    } else {
+        lumen.query(x, hint)
+    };
+    if any.hint == local.hint || !path_inside(lumen, prev, (x, any.hint)) {
+        return local;
+    }
+    any
+}
+
+/// Whether the segment from `a` to `b` stays within [`TUNNEL_TOLERANCE_MM`] of the lumen of
+/// the pieces reached by local search from either end, sampled every 0.25 mm.
+fn path_inside<L: Lumen>(lumen: &L, (a, ha): (V3, LumenHint), (b, hb): (V3, LumenHint)) -> bool {
+    let k = ((b - a).norm() / 0.25).ceil().max(1.0) as usize;
+    let (mut h1, mut h2) = (ha, hb);
+    for j in 1..k {
+        let p = a + (b - a) * (j as f64 / k as f64);
+        let q1 = lumen.query_local(p, h1, false);
+        let q2 = lumen.query_local(p, h2, false);
+        h1 = q1.hint;
+        h2 = q2.hint;
+        if q1.clearance(p).max(q2.clearance(p)) < -TUNNEL_TOLERANCE_MM {
+            return false;
+        }
+    }
+    true
 }

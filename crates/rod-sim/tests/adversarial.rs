@@ -12,7 +12,7 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rod_sim::{Action, DeviceSet, SimParams, Simulator, TubeNetwork, WallModel};
+use rod_sim::{Action, DeviceSet, SimParams, Simulator, SolveStatus, TubeNetwork, WallModel};
 
 const STEPS: usize = 1500;
 const BOUND_N: f64 = 100.0;
@@ -42,6 +42,7 @@ fn run(anatomy: &str, pattern: Pattern, wall: WallModel, seed: u64, grip: [f64; 
     let mut sim = Simulator::new(net.clone(), devices, params);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut worst = 0.0f64;
+    let mut worst_at = (0, SolveStatus::Converged);
     for k in 0..STEPS {
         let mut u = || rng.random_range(-1.0..=1.0f64);
         let a = match pattern {
@@ -86,7 +87,10 @@ fn run(anatomy: &str, pattern: Pattern, wall: WallModel, seed: u64, grip: [f64; 
                 .iter()
                 .all(|f| f.is_finite() && *f <= BOUND_N)
         );
-        worst = worst.max(r.max_contact_force_n);
+        if r.max_contact_force_n > worst {
+            worst = r.max_contact_force_n;
+            worst_at = (k, r.status);
+        }
     }
     // Every node inside the (yielded) tree, checked against the whole network at the end.
     for (i, p) in sim.nodes().iter().enumerate() {
@@ -100,7 +104,10 @@ fn run(anatomy: &str, pattern: Pattern, wall: WallModel, seed: u64, grip: [f64; 
     } else {
         "rigid"
     };
-    eprintln!("{anatomy}, {pattern:?}, {walls} wall: largest wall force {worst:.2} N");
+    let (k, status) = worst_at;
+    eprintln!(
+        "{anatomy}, {pattern:?}, {walls} wall: largest wall force {worst:.2} N (step {k}, {status:?})"
+    );
 }
 
 #[test]

@@ -80,3 +80,34 @@ pub fn synthetic_arch() -> TubeNetwork {
     )
     .unwrap()
 }
+
+/// A vessel that ends blind beside another: a trunk along +z (radius 3, 100 mm), a straight
+/// continuation `blind` of radius 2 ending closed at z = 130, and `beside` (radius 2), which
+/// leaves the same junction, runs 6 mm to the side of `blind` (2 mm of tissue between the walls)
+/// and crosses the line of `blind` 8 mm beyond its closed end (2.7 mm of tissue between the
+/// blind end's ball and its wall along that line). Wire pushed into the blind end
+/// must stay in `blind`.
+pub fn blind_end_beside_a_vessel() -> TubeNetwork {
+    let top = V3::new(0.0, 0.0, 100.0);
+    let trunk = line(V3::ZERO, top, 2.0);
+    let blind = line(top, V3::new(0.0, 0.0, 130.0), 2.0);
+    let mut beside = line(top, V3::new(6.0, 0.0, 108.0), 2.0);
+    for (a, b) in [
+        (V3::new(6.0, 0.0, 108.0), V3::new(6.0, 0.0, 130.0)),
+        (V3::new(6.0, 0.0, 130.0), V3::new(0.0, 0.0, 138.0)),
+        (V3::new(0.0, 0.0, 138.0), V3::new(-6.0, 0.0, 146.0)),
+    ] {
+        beside.extend(line(a, b, 2.0).into_iter().skip(1));
+    }
+    let (nt, nb, ns) = (trunk.len(), blind.len(), beside.len());
+    TubeNetwork::new(
+        vec![
+            branch("trunk", None, trunk, vec![3.0; nt]),
+            branch("blind", Some("trunk"), blind, vec![2.0; nb]),
+            branch("beside", Some("trunk"), beside, vec![2.0; ns]),
+        ],
+        V3::new(0.0, 0.0, 2.0),
+        V3::new(0.0, 0.0, 1.0),
+    )
+    .unwrap()
+}
