@@ -1,6 +1,6 @@
 //! Prints one agent-driven episode step by step, with where the largest wall force sits (a
 //! diagnostic for issue 18): `cargo run --release -p nav-env --example policy_trace -- AGENTS
-//! TASK ANATOMY.json [SEED] [--compliant] [--slip] [--from STEP]`.
+//! TASK ANATOMY.json [SEED] [--compliant] [--slip] [--from STEP] [--dump STEP]...`.
 
 use control::PolicyAgent;
 use nav_env::{EnvOptions, Mode, NavEnv, Task, eval::agents_for};
@@ -13,6 +13,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         _ => return Err("usage: policy_trace AGENTS TASK ANATOMY.json [SEED]".into()),
     };
     let seed: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let dump: Vec<u32> = args
+        .windows(2)
+        .filter(|w| w[0] == "--dump")
+        .filter_map(|w| w[1].parse().ok())
+        .collect();
     let from: u32 = args
         .iter()
         .position(|a| a == "--from")
@@ -50,6 +55,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .enumerate()
             .fold((0, 0.0f64), |m, (i, &v)| if v > m.1 { (i, v) } else { m });
         worst = worst.max(fmax);
+        if dump.contains(&out.info.step) {
+            // Every node's lumen piece and its edge's stretch (--dump STEP, repeatable).
+            let names = sim.lumen().branches();
+            let mut runs: Vec<(String, usize, usize)> = Vec::new();
+            for (i, h) in st.hints.iter().enumerate() {
+                let name = names[h.branch as usize].name.clone();
+                match runs.last_mut() {
+                    Some(r) if r.0 == name => r.2 = i,
+                    _ => runs.push((name, i, i)),
+                }
+            }
+            let text: Vec<String> = runs
+                .iter()
+                .map(|(n, a, b)| format!("{n} {a}-{b}"))
+                .collect();
+            println!("dump {}: {}", out.info.step, text.join(", "));
+        }
         if out.info.step >= from {
             let nodes = &st.nodes;
             let s = &st.arclength_mm;

@@ -87,6 +87,12 @@ pub trait Lumen {
             self.query(p, hint)
         }
     }
+    /// The piece of `hint`'s own vessel that contains `p` best (the local search kept to that
+    /// vessel): where a node may not change vessel ([`guarded_query`]). The default is
+    /// [`Lumen::query_local`].
+    fn query_branch(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
+        self.query_local(p, hint, joined)
+    }
     /// Where devices enter.
     fn entry(&self) -> Entry;
     /// The wall class of the piece a query's `hint` names (for its mechanics, see
@@ -105,6 +111,9 @@ impl<T: Lumen + ?Sized> Lumen for &T {
     }
     fn query_local(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
         (**self).query_local(p, hint, joined)
+    }
+    fn query_branch(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
+        (**self).query_branch(p, hint, joined)
     }
     fn entry(&self) -> Entry {
         (**self).entry()
@@ -840,6 +849,22 @@ impl Lumen for TubeNetwork {
         hit
     }
 
+    fn query_branch(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
+        let b = (hint.branch as usize).min(self.branches.len() - 1);
+        let nseg = self.segments[b].len() as i64;
+        let mut seg = (hint.segment as i64).clamp(0, nseg - 1);
+        let none = (f64::NEG_INFINITY, (usize::MAX, 0));
+        for _ in 0..5 {
+            let mut best = (usize::MAX, 0usize, f64::NEG_INFINITY);
+            self.scan_window(b, seg, p, none, &mut best);
+            if best.0 == usize::MAX || best.1 as i64 == seg {
+                break;
+            }
+            seg = best.1 as i64;
+        }
+        self.segment_hit(b, seg as usize, p, joined).0
+    }
+
     fn query_local(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
         let (hit, _) = self.recentred(p, hint);
         if joined {
@@ -868,6 +893,66 @@ impl Lumen for TubeNetwork {
             .copied()
             .unwrap_or(WallClass::Other)
     }
+}
+
+/// How far outside the lumen the straight path between two positions of a node (or two
+/// neighbouring nodes) may pass before a change of vessel along it counts as a tunnel through a
+/// wall, mm (README, "Tunnelled nodes").
+pub(crate) const TUNNEL_TOLERANCE_MM: f64 = 0.5;
+
+/// [`Lumen::query_local`] for a node now at `x` that was last found in `hint` at `from`: a
+/// result in another vessel stands only if the straight path from `from` to `x` stays within
+/// [`TUNNEL_TOLERANCE_MM`] of the lumen; else the node keeps its vessel
+/// ([`Lumen::query_branch`]). Local search alone let a node pressed out of one of two vessels
+/// leaving the arch side by side (the left common carotid and subclavian) hop to the other
+/// through their common parent, and the barrier then held the rod across the tissue between
+/// them (342 N under a learned policy, README "Tunnelled nodes").
+pub(crate) fn guarded_query<L: Lumen + ?Sized>(
+    lumen: &L,
+    wall: &crate::WallModel,
+    (from, hint): (V3, LumenHint),
+    x: V3,
+    joined: bool,
+) -> LumenHit {
+    let hit = lumen.query_local(x, hint, joined);
+    if hit.hint.branch == hint.branch || path_inside(lumen, wall, (from, hint), (x, hit.hint)) {
+        hit
+    } else {
+        lumen.query_branch(x, hint, joined)
+    }
+}
+
+/// Whether the segment from `a` to `b` stays within [`TUNNEL_TOLERANCE_MM`] of the lumen of
+/// the pieces reached by local search from either end (widened by a compliant wall's largest
+/// yield: a node may press the wall out that far), sampled every 0.25 mm.
+pub(crate) fn path_inside<L: Lumen + ?Sized>(
+    lumen: &L,
+    wall: &crate::WallModel,
+    (a, ha): (V3, LumenHint),
+    (b, hb): (V3, LumenHint),
+) -> bool {
+    let reach = |q: &LumenHit, p: V3| {
+        let w = wall.get(lumen.wall_class(q.hint));
+        let yield_mm = if w.is_compliant() && q.radius_mm.is_finite() {
+            w.max_displacement_fraction * q.radius_mm
+        } else {
+            0.0
+        };
+        q.clearance(p) + yield_mm
+    };
+    let k = ((b - a).norm() / 0.25).ceil().max(1.0) as usize;
+    let (mut h1, mut h2) = (ha, hb);
+    for j in 1..k {
+        let p = a + (b - a) * (j as f64 / k as f64);
+        let q1 = lumen.query_local(p, h1, false);
+        let q2 = lumen.query_local(p, h2, false);
+        h1 = q1.hint;
+        h2 = q2.hint;
+        if reach(&q1, p).max(reach(&q2, p)) < -TUNNEL_TOLERANCE_MM {
+            return false;
+        }
+    }
+    true
 }
 
 #[cfg(test)]

@@ -31,7 +31,7 @@
 
 use crate::banded::BandedMatrix;
 use crate::device::WallModel;
-use crate::lumen::{Lumen, LumenHint, LumenHit};
+use crate::lumen::{Lumen, LumenHint, LumenHit, guarded_query};
 use crate::v3::{V3, parallel_transport};
 use serde::{Deserialize, Serialize};
 
@@ -322,6 +322,9 @@ pub struct RodSolver {
     tangents: Vec<V3>,
     /// Where each node's wall cylinder was last queried (this solve).
     query_at: Vec<V3>,
+    /// Whether `query_at` holds this solve's query points (false before its first wall update:
+    /// the previous solve's grid may differ).
+    query_valid: bool,
     /// Per node, the force of the bending, stretch, regulariser and external terms, N, and the
     /// rod's normal force (scratch of [`RodSolver::normal_forces`] and
     /// [`RodSolver::contact_forces`]).
@@ -447,11 +450,16 @@ impl RodSolver {
             if !first && (x[i] - self.query_at[i]).norm2() <= requery2 {
                 continue;
             }
-            self.query_at[i] = x[i];
             // Local search only: within a solve a node moves continuously from where the
             // substep's guess put it, and a global scan let iterates overshooting a vessel's
-            // blind end jump into a vessel beside it (README, "Tunnelled nodes").
-            let hit: LumenHit = lumen.query_local(x[i], hints[i], joined);
+            // blind end jump into a vessel beside it; and no change of vessel through a wall
+            // since the node's last query in this solve (README, "Tunnelled nodes").
+            let hit: LumenHit = if self.query_valid {
+                guarded_query(lumen, p.wall, (self.query_at[i], hints[i]), x[i], joined)
+            } else {
+                lumen.query_local(x[i], hints[i], joined)
+            };
+            self.query_at[i] = x[i];
             hints[i] = hit.hint;
             let finite = hit.radius_mm.is_finite();
             let soft = if finite {
@@ -491,6 +499,16 @@ impl RodSolver {
                 finite,
             };
         }
+        self.query_valid = true;
+    }
+
+    /// Where node `i` was last queried for its wall in the last solve (None before any query).
+    pub(crate) fn last_query_point(&self, i: usize) -> Option<V3> {
+        if self.query_valid {
+            self.query_at.get(i).copied()
+        } else {
+            None
+        }
     }
 
     /// Whether a free node lies beyond its wall's hard limit (the lumen radius less the
@@ -511,7 +529,7 @@ impl RodSolver {
         }
         let mut outside = false;
         for i in p.fixed..x.len() {
-            let hit = lumen.query_local(x[i], hints[i], true);
+            let hit = guarded_query(lumen, p.wall, (self.query_at[i], hints[i]), x[i], true);
             hints[i] = hit.hint;
             if !hit.radius_mm.is_finite() {
                 continue;
@@ -971,6 +989,7 @@ impl RodSolver {
         hints: &mut [LumenHint],
     ) -> SolveInfo {
         let n = x.len();
+        self.query_valid = false;
         if n <= p.fixed || n < 2 {
             return SolveInfo {
                 status: SolveStatus::Converged,

@@ -11,7 +11,7 @@
 //! (each node's anchor is where its material was) and solves one incremental potential.
 
 use crate::device::{DeviceId, DeviceSet};
-use crate::lumen::{Entry, Lumen, LumenHint, LumenHit};
+use crate::lumen::{Entry, Lumen, LumenHint, LumenHit, guarded_query, path_inside};
 use crate::rod::{
     MIN_ALLOWANCE_MM, RodProblem, RodSolver, SolveStatus, SolverParams, allowance, stretch_force,
 };
@@ -802,6 +802,7 @@ impl<L: Lumen> Simulator<L> {
             let hit = if w.grid[i - 1] > old_tip + 1e-9 {
                 new_material_hit(
                     &self.lumen,
+                    &self.devices.wall,
                     joined,
                     (w.x[i - 1], w.hints[i - 1]),
                     w.x[i],
@@ -873,8 +874,16 @@ impl<L: Lumen> Simulator<L> {
         let mut max_pen = 0.0f64;
         let mut max_yield = 0.0f64;
         for i in 2..n {
-            // Local search only, as inside the solve (README, "Tunnelled nodes").
-            let hit = self.lumen.query_local(w.x[i], w.hints[i], joined);
+            // Local search only, as inside the solve, and no change of vessel through a wall
+            // since the solve's last query of the node (README, "Tunnelled nodes").
+            let from = w.solver.last_query_point(i).unwrap_or(w.x[i]);
+            let hit = guarded_query(
+                &self.lumen,
+                &self.devices.wall,
+                (from, w.hints[i]),
+                w.x[i],
+                joined,
+            );
             w.hints[i] = hit.hint;
             if !hit.radius_mm.is_finite() {
                 continue;
@@ -1056,10 +1065,6 @@ fn curve_point_raw(cum: &[f64], path: &[V3], v: f64) -> V3 {
     path[k - 1].lerp(path[k], t)
 }
 
-/// How far outside every lumen the straight path between two neighbouring nodes may pass
-/// before a new node's reassignment to another vessel counts as a tunnel through a wall, mm.
-const TUNNEL_TOLERANCE_MM: f64 = 0.5;
-
 /// The piece for a node of new material at `x` (hint `hint`: the old tip's), its neighbour
 /// towards the entry at `prev`: the local search's piece, or the whole network's best piece
 /// where the local one leaves `x` more than 2 mm outside and the straight path from the
@@ -1068,6 +1073,7 @@ const TUNNEL_TOLERANCE_MM: f64 = 0.5;
 /// tunnel the barrier would then hold (README, "Tunnelled nodes").
 fn new_material_hit<L: Lumen>(
     lumen: &L,
+    wall: &crate::WallModel,
     joined: bool,
     prev: (V3, LumenHint),
     x: V3,
@@ -1082,26 +1088,8 @@ fn new_material_hit<L: Lumen>(
     } else {
         lumen.query(x, hint)
     };
-    if any.hint == local.hint || !path_inside(lumen, prev, (x, any.hint)) {
+    if any.hint == local.hint || !path_inside(lumen, wall, prev, (x, any.hint)) {
         return local;
     }
     any
-}
-
-/// Whether the segment from `a` to `b` stays within [`TUNNEL_TOLERANCE_MM`] of the lumen of
-/// the pieces reached by local search from either end, sampled every 0.25 mm.
-fn path_inside<L: Lumen>(lumen: &L, (a, ha): (V3, LumenHint), (b, hb): (V3, LumenHint)) -> bool {
-    let k = ((b - a).norm() / 0.25).ceil().max(1.0) as usize;
-    let (mut h1, mut h2) = (ha, hb);
-    for j in 1..k {
-        let p = a + (b - a) * (j as f64 / k as f64);
-        let q1 = lumen.query_local(p, h1, false);
-        let q2 = lumen.query_local(p, h2, false);
-        h1 = q1.hint;
-        h2 = q2.hint;
-        if q1.clearance(p).max(q2.clearance(p)) < -TUNNEL_TOLERANCE_MM {
-            return false;
-        }
-    }
-    true
 }

@@ -74,7 +74,10 @@ fn split_substeps_converge_where_single_ones_do_not() {
     let (bad_single, n, _) = push_up_the_carotid(CompliantSolve::default(), 0);
     let (bad_split, _, f_split) = push_up_the_carotid(CompliantSolve::default(), depth);
     eprintln!("not converged: {bad_split} of {n} steps split, {bad_single} without");
-    assert!(bad_single > 0, "the scenario no longer has unconverged substeps");
+    assert!(
+        bad_single > 0,
+        "the scenario no longer has unconverged substeps"
+    );
     assert!(bad_split < bad_single, "{bad_split} vs {bad_single}");
     assert!(f_split < 2.0, "largest wall force {f_split} N");
 }
