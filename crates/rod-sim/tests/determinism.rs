@@ -81,12 +81,11 @@ fn snapshot_restore_continue_equals_continue() {
 
 /// Golden value of the same 500 steps against the compliant arterial wall, whose solves run the
 /// `CompliantSolve` schedule (frozen walls, containment rounds, balls at the joints).
-/// Last change (2026-12-21, one commit series): unconverged substeps split in two and solved
-/// again (`SimParams::split_depth` 2; before, the capped iterate was kept) and no node changes
-/// vessel through a wall within a solve (`guarded_query`; README, "Tunnelled nodes"); was
-/// 0xbc1c_3255_78a5_11db. The tunnel rules left [`GOLDEN`] (rigid) unchanged. Before that: the
-/// schedule (was the rigid wall's lagged one).
-const GOLDEN_COMPLIANT: u64 = 0x7d19_01eb_05ad_c9c6;
+/// Last change: unconverged substeps split in two and solved again (`SimParams::split_depth`
+/// 2; before, the capped iterate was kept; was 0xbc1c_3255_78a5_11db). The rules against
+/// tunnelled nodes (README, "Tunnelled nodes") left it and [`GOLDEN`] unchanged. Before that:
+/// the schedule (was the rigid wall's lagged one).
+const GOLDEN_COMPLIANT: u64 = 0x4da7_21bf_e07f_55c6;
 
 #[test]
 fn golden_hash_after_500_steps_with_the_compliant_wall() {
