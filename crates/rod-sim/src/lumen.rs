@@ -93,12 +93,6 @@ pub trait Lumen {
     fn query_branch(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
         self.query_local(p, hint, joined)
     }
-    /// Whether vessel pieces of branches `a` and `b` are one vessel or a parent and its child
-    /// (a node passes from one to the other through a mouth). The default, for lumens without
-    /// branches, is true.
-    fn adjacent(&self, _a: u32, _b: u32) -> bool {
-        true
-    }
     /// Where devices enter.
     fn entry(&self) -> Entry;
     /// The wall class of the piece a query's `hint` names (for its mechanics, see
@@ -120,9 +114,6 @@ impl<T: Lumen + ?Sized> Lumen for &T {
     }
     fn query_branch(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
         (**self).query_branch(p, hint, joined)
-    }
-    fn adjacent(&self, a: u32, b: u32) -> bool {
-        (**self).adjacent(a, b)
     }
     fn entry(&self) -> Entry {
         (**self).entry()
@@ -858,16 +849,6 @@ impl Lumen for TubeNetwork {
         hit
     }
 
-    fn adjacent(&self, a: u32, b: u32) -> bool {
-        let parent = |x: u32| {
-            self.branches
-                .get(x as usize)
-                .and_then(|br| br.parent)
-                .map(|(p, _)| p)
-        };
-        a == b || parent(a) == Some(b) || parent(b) == Some(a)
-    }
-
     fn query_branch(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
         let b = (hint.branch as usize).min(self.branches.len() - 1);
         let nseg = self.segments[b].len() as i64;
@@ -920,11 +901,9 @@ impl Lumen for TubeNetwork {
 pub(crate) const TUNNEL_TOLERANCE_MM: f64 = 0.75;
 
 /// [`Lumen::query_local`] for a node now at `x` that was last found in `hint` at `from`: a
-/// result in a vessel that is not `hint`'s own, its parent or a child (a sibling, reached
-/// through the parent's mouth region in one query) stands only if the straight path from
-/// `from` to `x` stays within
-/// [`TUNNEL_TOLERANCE_MM`] of the lumen; else the node keeps its vessel
-/// ([`Lumen::query_branch`]). Local search alone let a node pressed out of one of two vessels
+/// result in another vessel (parent, child or sibling alike) stands only if the straight path
+/// from `from` to `x` stays within [`TUNNEL_TOLERANCE_MM`] of the lumen; else the node keeps
+/// its vessel ([`Lumen::query_branch`]). Local search alone let a node pressed out of one of two vessels
 /// leaving the arch side by side (the left common carotid and subclavian) hop to the other
 /// through their common parent, and the barrier then held the rod across the tissue between
 /// them (342 N under a learned policy, README "Tunnelled nodes").
