@@ -4,7 +4,7 @@
 
 use control::PolicyAgent;
 use nav_env::{EnvOptions, Mode, NavEnv, Task, eval::agents_for};
-use rod_sim::DeviceId;
+use rod_sim::{DeviceId, Lumen};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -71,6 +71,30 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .map(|(n, a, b)| format!("{n} {a}-{b}"))
                 .collect();
             println!("dump {}: {}", out.info.step, text.join(", "));
+            // Edges between nodes in different vessels: the clearance of their midpoint (the
+            // better of the local searches from either end; negative: outside every lumen).
+            for e in 0..st.hints.len().saturating_sub(1) {
+                let (ha, hb) = (st.hints[e], st.hints[e + 1]);
+                if ha.branch == hb.branch {
+                    continue;
+                }
+                let mid = (st.nodes[e] + st.nodes[e + 1]) * 0.5;
+                let c = [ha, hb]
+                    .iter()
+                    .map(|&h| sim.lumen().query(mid, h).clearance(mid))
+                    .fold(f64::NEG_INFINITY, f64::max);
+                let len = (st.nodes[e + 1] - st.nodes[e]).norm();
+                let rest = st.arclength_mm[e + 1] - st.arclength_mm[e];
+                println!(
+                    "  edge {e}-{}: {}:{} -> {}:{} midpoint clearance {c:.2} mm, stretch {:.2}",
+                    e + 1,
+                    names[ha.branch as usize].name,
+                    ha.segment,
+                    names[hb.branch as usize].name,
+                    hb.segment,
+                    len / rest.max(1e-12)
+                );
+            }
         }
         if out.info.step >= from {
             let nodes = &st.nodes;

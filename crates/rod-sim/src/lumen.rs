@@ -93,6 +93,12 @@ pub trait Lumen {
     fn query_branch(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
         self.query_local(p, hint, joined)
     }
+    /// Whether vessels `a` and `b` (the `branch` of two hints) are one vessel or parent and
+    /// child: an edge joining them is a junction's chord, not a tunnel ([`guarded_query`]). The
+    /// default, for lumens without a topology, is `true` (no edge is tested).
+    fn adjacent(&self, _a: u32, _b: u32) -> bool {
+        true
+    }
     /// Where devices enter.
     fn entry(&self) -> Entry;
     /// The wall class of the piece a query's `hint` names (for its mechanics, see
@@ -114,6 +120,9 @@ impl<T: Lumen + ?Sized> Lumen for &T {
     }
     fn query_branch(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
         (**self).query_branch(p, hint, joined)
+    }
+    fn adjacent(&self, a: u32, b: u32) -> bool {
+        (**self).adjacent(a, b)
     }
     fn entry(&self) -> Entry {
         (**self).entry()
@@ -883,6 +892,16 @@ impl Lumen for TubeNetwork {
             .0
     }
 
+    fn adjacent(&self, a: u32, b: u32) -> bool {
+        let parent = |c: u32| {
+            self.branches
+                .get(c as usize)
+                .and_then(|br| br.parent)
+                .map(|p| p.0)
+        };
+        a == b || parent(a) == Some(b) || parent(b) == Some(a)
+    }
+
     fn entry(&self) -> Entry {
         self.entry
     }
@@ -902,24 +921,67 @@ pub(crate) const TUNNEL_TOLERANCE_MM: f64 = 0.75;
 
 /// [`Lumen::query_local`] for a node now at `x` that was last found in `hint` at `from`: a
 /// result in another vessel (parent, child or sibling alike) stands only if the straight path
-/// from `from` to `x` stays within [`TUNNEL_TOLERANCE_MM`] of the lumen; else the node keeps
-/// its vessel ([`Lumen::query_branch`]). Local search alone let a node pressed out of one of two vessels
-/// leaving the arch side by side (the left common carotid and subclavian) hop to the other
-/// through their common parent, and the barrier then held the rod across the tissue between
-/// them (342 N under a learned policy, README "Tunnelled nodes").
+/// from `from` to `x` stays within [`TUNNEL_TOLERANCE_MM`] of the lumen, and so do the edges
+/// to the node's neighbours on the rod (`neighbours`: where they are, with their hints) that
+/// lie in a vessel neither the new one nor its parent or child ([`Lumen::adjacent`]); else the
+/// node keeps its vessel ([`Lumen::query_branch`]). Local search alone let a node pressed
+/// out of one of two vessels leaving the arch side by side (the left common carotid and
+/// subclavian) hop to the other through their common parent, and the barrier then held the rod
+/// across the tissue between them (342 N under a learned policy); the node's own path alone let
+/// two neighbouring nodes of a looped wire slide from the arch roof into the two mouths, the
+/// edge between them then stretched across the ridge (343 N; README, "Tunnelled nodes").
 pub(crate) fn guarded_query<L: Lumen + ?Sized>(
     lumen: &L,
     wall: &crate::WallModel,
     (from, hint): (V3, LumenHint),
     x: V3,
+    neighbours: [Option<(V3, LumenHint)>; 2],
     joined: bool,
 ) -> LumenHit {
     let hit = lumen.query_local(x, hint, joined);
-    if hit.hint.branch == hint.branch || path_inside(lumen, wall, (from, hint), (x, hit.hint)) {
+    if hit.hint.branch == hint.branch {
+        return hit;
+    }
+    guard_change(lumen, wall, (from, hint), (x, hit), neighbours, joined)
+}
+
+/// `hit`, a piece in another vessel than `hint`'s for a node now at `x` (last found in `hint`
+/// at `from`), if the moves it implies stay inside the lumen ([`guarded_query`]); else the
+/// piece of the node's own vessel.
+pub(crate) fn guard_change<L: Lumen + ?Sized>(
+    lumen: &L,
+    wall: &crate::WallModel,
+    (from, hint): (V3, LumenHint),
+    (x, hit): (V3, LumenHit),
+    neighbours: [Option<(V3, LumenHint)>; 2],
+    joined: bool,
+) -> LumenHit {
+    let inside = |a: (V3, LumenHint)| path_inside(lumen, wall, a, (x, hit.hint));
+    // Only an edge between vessels that are neither one nor parent and child is tested: a
+    // junction's chord cuts across the inner corner (up to ~1 mm for the 6 mm edges of the
+    // proximal grid) by the discretisation, not through a wall.
+    let apart = |n: &&(V3, LumenHint)| !lumen.adjacent(n.1.branch, hit.hint.branch);
+    if inside((from, hint))
+        && neighbours
+            .iter()
+            .flatten()
+            .filter(apart)
+            .all(|&n| inside(n))
+    {
         hit
     } else {
         lumen.query_branch(x, hint, joined)
     }
+}
+
+/// The neighbours of node `i` on the rod `x` (with their hints), for [`guarded_query`].
+pub(crate) fn rod_neighbours(
+    x: &[V3],
+    hints: &[LumenHint],
+    i: usize,
+) -> [Option<(V3, LumenHint)>; 2] {
+    let at = |j: usize| Some((*x.get(j)?, *hints.get(j)?));
+    [i.checked_sub(1).and_then(at), at(i + 1)]
 }
 
 /// Whether the segment from `a` to `b` stays within [`TUNNEL_TOLERANCE_MM`] of the lumen of
@@ -1004,6 +1066,98 @@ mod tests {
                 name: "side".into(),
                 parent: "trunk".into()
             })
+        );
+    }
+
+    /// An "arch" along x (radius 5 mm) with two children rising side by side from it, 10 mm
+    /// apart (radius 2 mm): between their mouths, above the arch, a ridge of tissue.
+    fn two_mouths() -> TubeNetwork {
+        let p = |x: f64, z: f64| V3::new(x, 0.0, z);
+        let tube = |name: &str, parent: Option<&str>, points: Vec<V3>, r: f64| BranchSpec {
+            name: name.into(),
+            parent: parent.map(Into::into),
+            radii: vec![r; points.len()],
+            points,
+        };
+        TubeNetwork::new(
+            vec![
+                tube(
+                    "arch",
+                    None,
+                    (0..=8).map(|k| p(5.0 * k as f64, 0.0)).collect(),
+                    5.0,
+                ),
+                tube(
+                    "a",
+                    Some("arch"),
+                    (0..=6).map(|k| p(15.0, 5.0 * k as f64)).collect(),
+                    2.0,
+                ),
+                tube(
+                    "b",
+                    Some("arch"),
+                    (0..=6).map(|k| p(25.0, 5.0 * k as f64)).collect(),
+                    2.0,
+                ),
+            ],
+            V3::ZERO,
+            V3::new(1.0, 0.0, 0.0),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn adjacency_is_one_vessel_or_parent_and_child() {
+        let net = two_mouths();
+        let (arch, a, b) = (0, 1, 2);
+        assert!(net.adjacent(a, a) && net.adjacent(arch, a) && net.adjacent(b, arch));
+        assert!(!net.adjacent(a, b) && !net.adjacent(b, a));
+    }
+
+    #[test]
+    fn a_node_may_not_enter_a_mouth_if_its_edge_to_the_other_mouth_crosses_the_ridge() {
+        let net = two_mouths();
+        let wall = crate::WallModel::RIGID;
+        let arch = LumenHint {
+            branch: 0,
+            segment: 4,
+        };
+        // The node rises from the arch roof into b's mouth, a path inside the lumen.
+        let (from, x) = (V3::new(24.0, 0.0, 3.0), V3::new(23.5, 0.0, 9.0));
+        let hit = net.query_local(x, arch, false);
+        assert_eq!(hit.hint.branch, 2, "local search finds b's mouth");
+        let a_hint = net.query_local(V3::new(16.5, 0.0, 9.0), arch, false).hint;
+        assert_eq!(a_hint.branch, 1);
+        // Its neighbour sits in a's mouth: the edge between them runs 4 mm above the arch's
+        // wall through the ridge, so the node keeps the arch.
+        let across = [Some((V3::new(16.5, 0.0, 9.0), a_hint)), None];
+        let kept = guard_change(&net, &wall, (from, arch), (x, hit), across, false);
+        assert_eq!(kept.hint.branch, 0);
+        assert_eq!(
+            guarded_query(&net, &wall, (from, arch), x, across, false)
+                .hint
+                .branch,
+            0
+        );
+        // With the neighbour in the arch below it (parent and child: a junction's chord, not
+        // tested) the move stands.
+        let below = [Some((V3::new(22.0, 0.0, 3.0), arch)), None];
+        assert_eq!(
+            guard_change(&net, &wall, (from, arch), (x, hit), below, false)
+                .hint
+                .branch,
+            2
+        );
+        // And so it does with the neighbour in a, if the edge stays inside the lumen: both
+        // nodes low in their mouths, the edge along the arch's roof.
+        let low = V3::new(23.5, 0.0, 4.5);
+        let low_hit = net.query_local(low, arch, false);
+        let roof = [Some((V3::new(16.5, 0.0, 4.5), a_hint)), None];
+        assert_eq!(
+            guard_change(&net, &wall, (from, arch), (low, low_hit), roof, false)
+                .hint
+                .branch,
+            low_hit.hint.branch
         );
     }
 

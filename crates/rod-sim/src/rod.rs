@@ -31,7 +31,7 @@
 
 use crate::banded::BandedMatrix;
 use crate::device::WallModel;
-use crate::lumen::{Lumen, LumenHint, LumenHit, guarded_query};
+use crate::lumen::{Lumen, LumenHint, LumenHit, guarded_query, rod_neighbours};
 use crate::v3::{V3, parallel_transport};
 use serde::{Deserialize, Serialize};
 
@@ -454,11 +454,20 @@ impl RodSolver {
             // substep's guess put it, and a global scan let iterates overshooting a vessel's
             // blind end jump into a vessel beside it; and no change of vessel through a wall
             // since the node's last query in this solve (README, "Tunnelled nodes").
-            let hit: LumenHit = if self.query_valid {
-                guarded_query(lumen, p.wall, (self.query_at[i], hints[i]), x[i], joined)
+            // The first query of a solve starts where the substep's guess put the node.
+            let from = if self.query_valid {
+                self.query_at[i]
             } else {
-                lumen.query_local(x[i], hints[i], joined)
+                x[i]
             };
+            let hit: LumenHit = guarded_query(
+                lumen,
+                p.wall,
+                (from, hints[i]),
+                x[i],
+                rod_neighbours(x, hints, i),
+                joined,
+            );
             self.query_at[i] = x[i];
             hints[i] = hit.hint;
             let finite = hit.radius_mm.is_finite();
@@ -529,7 +538,14 @@ impl RodSolver {
         }
         let mut outside = false;
         for i in p.fixed..x.len() {
-            let hit = guarded_query(lumen, p.wall, (self.query_at[i], hints[i]), x[i], true);
+            let hit = guarded_query(
+                lumen,
+                p.wall,
+                (self.query_at[i], hints[i]),
+                x[i],
+                rod_neighbours(x, hints, i),
+                true,
+            );
             hints[i] = hit.hint;
             if !hit.radius_mm.is_finite() {
                 continue;

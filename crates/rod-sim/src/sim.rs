@@ -11,7 +11,9 @@
 //! (each node's anchor is where its material was) and solves one incremental potential.
 
 use crate::device::{DeviceId, DeviceSet};
-use crate::lumen::{Entry, Lumen, LumenHint, LumenHit, guarded_query, path_inside};
+use crate::lumen::{
+    Entry, Lumen, LumenHint, LumenHit, guard_change, guarded_query, path_inside, rod_neighbours,
+};
 use crate::rod::{
     MIN_ALLOWANCE_MM, RodProblem, RodSolver, SolveStatus, SolverParams, allowance, stretch_force,
 };
@@ -809,7 +811,48 @@ impl<L: Lumen> Simulator<L> {
                     w.hints[i],
                 )
             } else {
-                query(&self.lumen, w.x[i], w.hints[i])
+                // Old material lies on the old rod, which its solve accepted: a change of vessel
+                // here re-classifies a point of it, and only the edges to its neighbours are
+                // tested (README, "Tunnelled nodes").
+                let hit = query(&self.lumen, w.x[i], w.hints[i]);
+                let hit = if hit.hint.branch == w.hints[i].branch {
+                    hit
+                } else {
+                    guard_change(
+                        &self.lumen,
+                        &self.devices.wall,
+                        (w.x[i], w.hints[i]),
+                        (w.x[i], hit),
+                        rod_neighbours(&w.x, &w.hints, i),
+                        joined,
+                    )
+                };
+                // Each node takes the hint of the old node nearest in arc length, so where
+                // the new grid steps over a short run (one node of the arch between a node in
+                // the left common carotid and one in the left subclavian) two neighbours land
+                // in two vessels across the tissue between them without any node moving; the
+                // node then takes the best piece among the old nodes' around it in a vessel
+                // next to its neighbour's.
+                let prev = (w.x[i - 1], w.hints[i - 1]);
+                if self.lumen.adjacent(prev.1.branch, hit.hint.branch)
+                    || path_inside(&self.lumen, &self.devices.wall, prev, (w.x[i], hit.hint))
+                {
+                    hit
+                } else {
+                    let j = nearest_index(old_s, w.grid[i - 1]);
+                    (j.saturating_sub(1)..(j + 2).min(old_h.len()))
+                        .filter(|&k| self.lumen.adjacent(prev.1.branch, old_h[k].branch))
+                        .map(|k| self.lumen.query_branch(w.x[i], old_h[k], joined))
+                        .fold(hit, |best, h| {
+                            if best.hint.branch == hit.hint.branch
+                                || h.clearance(w.x[i]) > best.clearance(w.x[i])
+                            {
+                                h
+                            } else {
+                                best
+                            }
+                        })
+                }
             };
             w.hints[i] = hit.hint;
             if hit.radius_mm.is_finite() {
@@ -882,6 +925,7 @@ impl<L: Lumen> Simulator<L> {
                 &self.devices.wall,
                 (from, w.hints[i]),
                 w.x[i],
+                rod_neighbours(&w.x, &w.hints, i),
                 joined,
             );
             w.hints[i] = hit.hint;
