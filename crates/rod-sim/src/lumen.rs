@@ -974,6 +974,39 @@ pub(crate) fn guard_change<L: Lumen + ?Sized>(
     }
 }
 
+/// The piece for a node of old material at `x` re-gridded at the start of a substep, `hit` its
+/// query's, `prev` its predecessor on the rod, `around` the hints of the old nodes around its
+/// arc length: `hit`, unless the edge from `prev` joins two vessels neither one nor parent and
+/// child ([`Lumen::adjacent`]) across tissue ([`path_inside`]); then the best of `around`'s
+/// pieces in a vessel next to `prev`'s (README, "Tunnelled nodes", rule 5). Each node takes the
+/// hint of the old node nearest in arc length, so where the new grid steps over a short run
+/// (one node of the arch between one in the left common carotid and one in the left
+/// subclavian) two neighbours land in two vessels across the ridge between them without any
+/// query changing a vessel.
+pub(crate) fn regrid_hit<L: Lumen + ?Sized>(
+    lumen: &L,
+    wall: &crate::WallModel,
+    prev: (V3, LumenHint),
+    (x, hit): (V3, LumenHit),
+    around: &[LumenHint],
+    joined: bool,
+) -> LumenHit {
+    if lumen.adjacent(prev.1.branch, hit.hint.branch)
+        || path_inside(lumen, wall, prev, (x, hit.hint))
+    {
+        return hit;
+    }
+    around
+        .iter()
+        .filter(|h| lumen.adjacent(prev.1.branch, h.branch))
+        .map(|&h| lumen.query_branch(x, h, joined))
+        .fold(None, |best: Option<LumenHit>, h| match best {
+            Some(b) if b.clearance(x) >= h.clearance(x) => Some(b),
+            _ => Some(h),
+        })
+        .unwrap_or(hit)
+}
+
 /// The neighbours of node `i` on the rod `x` (with their hints), for [`guarded_query`].
 pub(crate) fn rod_neighbours(
     x: &[V3],
@@ -1159,6 +1192,34 @@ mod tests {
                 .branch,
             low_hit.hint.branch
         );
+    }
+
+    #[test]
+    fn a_regridded_node_across_the_ridge_takes_a_vessel_next_to_its_predecessors() {
+        let net = two_mouths();
+        let wall = crate::WallModel::RIGID;
+        let arch = LumenHint {
+            branch: 0,
+            segment: 4,
+        };
+        let (pa, x) = (V3::new(16.5, 0.0, 9.0), V3::new(23.5, 0.0, 9.0));
+        let a_hint = net.query_local(pa, arch, false).hint;
+        let hit = net.query_local(x, arch, false);
+        assert_eq!((a_hint.branch, hit.hint.branch), (1, 2));
+        // The old nodes around: one in a, the arch node that the new grid stepped over, one in
+        // b. Of those next to a (a itself, the arch), the arch's piece holds x best.
+        let around = [a_hint, arch, hit.hint];
+        let got = regrid_hit(&net, &wall, (pa, a_hint), (x, hit), &around, false);
+        assert_eq!(got.hint.branch, 0);
+        assert!(got.clearance(x) > net.query_branch(x, a_hint, false).clearance(x));
+        // No vessel next to a among them: the query's piece stays (nothing better to offer).
+        let got = regrid_hit(&net, &wall, (pa, a_hint), (x, hit), &[hit.hint], false);
+        assert_eq!(got.hint, hit.hint);
+        // An edge along the arch's roof is inside: b stays.
+        let (low_a, low) = (V3::new(16.5, 0.0, 4.5), V3::new(23.5, 0.0, 4.5));
+        let low_hit = net.query_local(low, arch, false);
+        let got = regrid_hit(&net, &wall, (low_a, a_hint), (low, low_hit), &around, false);
+        assert_eq!(got.hint, low_hit.hint);
     }
 
     #[test]

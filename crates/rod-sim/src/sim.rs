@@ -12,7 +12,8 @@
 
 use crate::device::{DeviceId, DeviceSet};
 use crate::lumen::{
-    Entry, Lumen, LumenHint, LumenHit, guard_change, guarded_query, path_inside, rod_neighbours,
+    Entry, Lumen, LumenHint, LumenHit, guard_change, guarded_query, path_inside, regrid_hit,
+    rod_neighbours,
 };
 use crate::rod::{
     MIN_ALLOWANCE_MM, RodProblem, RodSolver, SolveStatus, SolverParams, allowance, stretch_force,
@@ -833,26 +834,16 @@ impl<L: Lumen> Simulator<L> {
                 // in two vessels across the tissue between them without any node moving; the
                 // node then takes the best piece among the old nodes' around it in a vessel
                 // next to its neighbour's.
-                let prev = (w.x[i - 1], w.hints[i - 1]);
-                if self.lumen.adjacent(prev.1.branch, hit.hint.branch)
-                    || path_inside(&self.lumen, &self.devices.wall, prev, (w.x[i], hit.hint))
-                {
-                    hit
-                } else {
-                    let j = nearest_index(old_s, w.grid[i - 1]);
-                    (j.saturating_sub(1)..(j + 2).min(old_h.len()))
-                        .filter(|&k| self.lumen.adjacent(prev.1.branch, old_h[k].branch))
-                        .map(|k| self.lumen.query_branch(w.x[i], old_h[k], joined))
-                        .fold(hit, |best, h| {
-                            if best.hint.branch == hit.hint.branch
-                                || h.clearance(w.x[i]) > best.clearance(w.x[i])
-                            {
-                                h
-                            } else {
-                                best
-                            }
-                        })
-                }
+                let j = nearest_index(old_s, w.grid[i - 1]);
+                let around = &old_h[j.saturating_sub(1)..(j + 2).min(old_h.len())];
+                regrid_hit(
+                    &self.lumen,
+                    &self.devices.wall,
+                    (w.x[i - 1], w.hints[i - 1]),
+                    (w.x[i], hit),
+                    around,
+                    joined,
+                )
             };
             w.hints[i] = hit.hint;
             if hit.radius_mm.is_finite() {
