@@ -55,6 +55,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             out.info.solver_status,
             expert.retracts()
         );
+        if out.info.wall_force_n > 5.0 {
+            // Where a force above 5 N sits: the nodes around it, their vessel pieces and the
+            // stretch of their edges (a tunnelled node shows as a vessel beside its neighbours').
+            let st = sim.state();
+            let f = sim.contact_forces_n();
+            let imax = (0..f.len()).fold(0, |m, i| if f[i] > f[m] { i } else { m });
+            let names = sim.lumen().branches();
+            let around: Vec<String> = (imax.saturating_sub(3)..(imax + 4).min(st.hints.len()))
+                .map(|i| {
+                    let h = st.hints[i];
+                    let stretch = if i + 1 < st.nodes.len() {
+                        (st.nodes[i + 1] - st.nodes[i]).norm()
+                            / (st.arclength_mm[i + 1] - st.arclength_mm[i]).max(1e-12)
+                    } else {
+                        f64::NAN
+                    };
+                    format!(
+                        "{i}:{}:{} f={:.2} x{:.2}",
+                        names[h.branch as usize].name,
+                        h.segment,
+                        f.get(i).copied().unwrap_or(f64::NAN),
+                        stretch
+                    )
+                })
+                .collect();
+            println!("     max at node {imax}: {}", around.join(" | "));
+        }
         if out.terminated || out.truncated {
             println!(
                 "end: success={} failure={:?}",

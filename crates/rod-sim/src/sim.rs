@@ -12,8 +12,7 @@
 
 use crate::device::{DeviceId, DeviceSet};
 use crate::lumen::{
-    Entry, Lumen, LumenHint, LumenHit, guard_change, guarded_query, path_inside, regrid_hit,
-    rod_neighbours,
+    Entry, Lumen, LumenHint, LumenHit, guarded_query, path_inside, regrid_hit, rod_neighbours,
 };
 use crate::rod::{
     MIN_ALLOWANCE_MM, RodProblem, RodSolver, SolveStatus, SolverParams, allowance, stretch_force,
@@ -812,28 +811,12 @@ impl<L: Lumen> Simulator<L> {
                     w.hints[i],
                 )
             } else {
-                // Old material lies on the old rod, which its solve accepted: a change of vessel
-                // here re-classifies a point of it, and only the edges to its neighbours are
-                // tested (README, "Tunnelled nodes").
+                // Old material lies on the old rod, which its solve accepted; its hint is the
+                // nearest old node's, a guess, so a change of vessel here is not tested as a
+                // move (testing it, rule 4, kept a node at patient-07's iliac bifurcation in the
+                // left common iliac between the right one and the aorta: 17 N under the expert)
+                // but the edge to its predecessor is (rule 5, README "Tunnelled nodes").
                 let hit = query(&self.lumen, w.x[i], w.hints[i]);
-                let hit = if hit.hint.branch == w.hints[i].branch {
-                    hit
-                } else {
-                    guard_change(
-                        &self.lumen,
-                        &self.devices.wall,
-                        (w.x[i], w.hints[i]),
-                        (w.x[i], hit),
-                        rod_neighbours(&w.x, &w.hints, i),
-                        joined,
-                    )
-                };
-                // Each node takes the hint of the old node nearest in arc length, so where
-                // the new grid steps over a short run (one node of the arch between a node in
-                // the left common carotid and one in the left subclavian) two neighbours land
-                // in two vessels across the tissue between them without any node moving; the
-                // node then takes the best piece among the old nodes' around it in a vessel
-                // next to its neighbour's.
                 let j = nearest_index(old_s, w.grid[i - 1]);
                 let around = &old_h[j.saturating_sub(1)..(j + 2).min(old_h.len())];
                 regrid_hit(

@@ -89,7 +89,7 @@ fn snapshot_restore_continue_equals_continue() {
 /// in two and solved again (`SimParams::split_depth` 2; was 0xbc1c_3255_78a5_11db; rules 1-3
 /// against tunnelled nodes left it and [`GOLDEN`] unchanged), and the schedule (was the rigid
 /// wall's lagged one).
-const GOLDEN_COMPLIANT: u64 = 0x865a_7e1c_e293_837b;
+const GOLDEN_COMPLIANT: u64 = 0x764e_318d_f0a3_b00c;
 
 #[test]
 fn golden_hash_after_500_steps_with_the_compliant_wall() {
