@@ -978,7 +978,7 @@ pub(crate) fn guard_change<L: Lumen + ?Sized>(
 /// query's, `prev` its predecessor on the rod, `around` the hints of the old nodes around its
 /// arc length: `hit`, unless the edge from `prev` joins two vessels neither one nor parent and
 /// child ([`Lumen::adjacent`]) across tissue ([`path_inside`]); then the best of `around`'s
-/// pieces in a vessel next to `prev`'s (README, "Tunnelled nodes", rule 5). Each node takes the
+/// pieces in a vessel next to both (their common parent; README, "Tunnelled nodes", rule 5). Each node takes the
 /// hint of the old node nearest in arc length, so where the new grid steps over a short run
 /// (one node of the arch between one in the left common carotid and one in the left
 /// subclavian) two neighbours land in two vessels across the ridge between them without any
@@ -998,7 +998,12 @@ pub(crate) fn regrid_hit<L: Lumen + ?Sized>(
     }
     around
         .iter()
-        .filter(|h| lumen.adjacent(prev.1.branch, h.branch))
+        // A vessel next to both (their common parent). Any vessel next to the predecessor's
+        // alone (its own, say) made new jams under the shipped HM-MARL-10: three episodes that
+        // stayed below 6 N without the rule reached 57-115 N.
+        .filter(|h| {
+            lumen.adjacent(prev.1.branch, h.branch) && lumen.adjacent(hit.hint.branch, h.branch)
+        })
         .map(|&h| lumen.query_branch(x, h, joined))
         .fold(None, |best: Option<LumenHit>, h| match best {
             Some(b) if b.clearance(x) >= h.clearance(x) => Some(b),

@@ -40,7 +40,7 @@ fn sim() -> Simulator<TubeNetwork> {
 /// sibling children; was 0xbadc_0a4d_43cc_4b6e). Before that: the stretch penalty's axial force
 /// capped at 20 N (`SolverParams::axial_force_cap_n`; was 0xfca5_1fb7_a600_4db7). The drive slip
 /// and the compliant wall (rigid here) left it unchanged.
-const GOLDEN: u64 = 0x2eb9_21f6_f041_8d5a;
+const GOLDEN: u64 = 0x4002_940b_972d_6805;
 
 #[test]
 fn golden_hash_after_500_steps() {
@@ -89,7 +89,7 @@ fn snapshot_restore_continue_equals_continue() {
 /// in two and solved again (`SimParams::split_depth` 2; was 0xbc1c_3255_78a5_11db; rules 1-3
 /// against tunnelled nodes left it and [`GOLDEN`] unchanged), and the schedule (was the rigid
 /// wall's lagged one).
-const GOLDEN_COMPLIANT: u64 = 0x764e_318d_f0a3_b00c;
+const GOLDEN_COMPLIANT: u64 = 0x7f9e_a516_fad9_a5cb;
 
 #[test]
 fn golden_hash_after_500_steps_with_the_compliant_wall() {
