@@ -948,7 +948,7 @@ pub(crate) fn guarded_query<L: Lumen + ?Sized>(
 /// `hit`, a piece in another vessel than `hint`'s for a node now at `x` (last found in `hint`
 /// at `from`), if the moves it implies stay inside the lumen ([`guarded_query`]); else the
 /// piece of the node's own vessel.
-pub(crate) fn guard_change<L: Lumen + ?Sized>(
+fn guard_change<L: Lumen + ?Sized>(
     lumen: &L,
     wall: &crate::WallModel,
     (from, hint): (V3, LumenHint),
@@ -978,11 +978,11 @@ pub(crate) fn guard_change<L: Lumen + ?Sized>(
 /// query's, `prev` its predecessor on the rod, `around` the hints of the old nodes around its
 /// arc length: `hit`, unless the edge from `prev` joins two vessels neither one nor parent and
 /// child ([`Lumen::adjacent`]) across tissue ([`path_inside`]); then the best of `around`'s
-/// pieces in a vessel next to both (their common parent; README, "Tunnelled nodes", rule 5). Each node takes the
-/// hint of the old node nearest in arc length, so where the new grid steps over a short run
-/// (one node of the arch between one in the left common carotid and one in the left
-/// subclavian) two neighbours land in two vessels across the ridge between them without any
-/// query changing a vessel.
+/// pieces in a vessel next to both (their common parent; README, "Tunnelled nodes", rule 5).
+/// Each node takes the hint of the old node nearest in arc length, so where the new grid steps
+/// over a short run (one node of the arch between one in the left common carotid and one in
+/// the left subclavian) two neighbours land in two vessels across the ridge between them
+/// without any query changing a vessel.
 pub(crate) fn regrid_hit<L: Lumen + ?Sized>(
     lumen: &L,
     wall: &crate::WallModel,
@@ -1200,7 +1200,7 @@ mod tests {
     }
 
     #[test]
-    fn a_regridded_node_across_the_ridge_takes_a_vessel_next_to_its_predecessors() {
+    fn a_regridded_node_across_the_ridge_takes_the_common_parent() {
         let net = two_mouths();
         let wall = crate::WallModel::RIGID;
         let arch = LumenHint {
@@ -1212,13 +1212,21 @@ mod tests {
         let hit = net.query_local(x, arch, false);
         assert_eq!((a_hint.branch, hit.hint.branch), (1, 2));
         // The old nodes around: one in a, the arch node that the new grid stepped over, one in
-        // b. Of those next to a (a itself, the arch), the arch's piece holds x best.
+        // b. Only the arch is next to both a and b; its piece holds x better than a's would.
         let around = [a_hint, arch, hit.hint];
         let got = regrid_hit(&net, &wall, (pa, a_hint), (x, hit), &around, false);
         assert_eq!(got.hint.branch, 0);
         assert!(got.clearance(x) > net.query_branch(x, a_hint, false).clearance(x));
-        // No vessel next to a among them: the query's piece stays (nothing better to offer).
-        let got = regrid_hit(&net, &wall, (pa, a_hint), (x, hit), &[hit.hint], false);
+        // No vessel next to both among them (a itself is not next to b): the query's piece
+        // stays.
+        let got = regrid_hit(
+            &net,
+            &wall,
+            (pa, a_hint),
+            (x, hit),
+            &[a_hint, hit.hint],
+            false,
+        );
         assert_eq!(got.hint, hit.hint);
         // An edge along the arch's roof is inside: b stays.
         let (low_a, low) = (V3::new(16.5, 0.0, 4.5), V3::new(23.5, 0.0, 4.5));
