@@ -10,6 +10,17 @@ fn hmmarl() -> Command {
     Command::new(env!("CARGO_BIN_EXE_hmmarl"))
 }
 
+/// Rehearsals run against the wall clock (5 times real time), and the test harness runs this
+/// file's tests in parallel: on a 2-core machine several real-time loops at once starved each
+/// other (A12L timed out 154 mm short in a clean-clone `make test`, and passed alone). Each test
+/// that rehearses holds this lock, so one loop runs at a time.
+static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    // A test that failed while holding it poisons it; the next one may still run.
+    REAL_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn text(out: &std::process::Output) -> String {
     format!(
         "{}{}",
@@ -22,6 +33,7 @@ fn text(out: &std::process::Output) -> String {
 /// (in silico they solve every A12L episode there), the devices moved by the firmware alone.
 #[test]
 fn a_rehearsal_reaches_the_target_through_the_firmware() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let report = dir.path().join("judge.json");
     let out = hmmarl()
@@ -77,6 +89,7 @@ fn u(v: &serde_json::Value) -> u64 {
 /// one control period of the fault's detection, and nothing moves after it.
 #[test]
 fn run_ending_faults_quick_stop_within_a_period() {
+    let _one = one_at_a_time();
     // NaN action at period 30: that tick holds, the next quick-stops.
     let e = rehearse(&["--fault", "nan@30", "--max-steps", "100"]);
     assert_eq!(e["state"], "Faulted(BadAction)");
@@ -115,6 +128,7 @@ fn run_ending_faults_quick_stop_within_a_period() {
 /// Faults that only hold: the devices wait and the run goes on when the cause is gone.
 #[test]
 fn tracker_faults_and_a_pause_hold_and_the_run_goes_on() {
+    let _one = one_at_a_time();
     // No frames for periods 30-34: at 30 the newest frame (29) is 134 ms old and acted on
     // already (no action); from 31 it is older than 200 ms (stale) until frames return at 35.
     let e = rehearse(&["--fault", "camera-stall@30", "--max-steps", "80"]);
@@ -149,6 +163,7 @@ fn tracker_faults_and_a_pause_hold_and_the_run_goes_on() {
 /// no fault), and the devices' real progress after the freeze stays within about 30 mm.
 #[test]
 fn a_frozen_tip_image_stops_the_devices_advance_within_30_mm() {
+    let _one = one_at_a_time();
     let before = rehearse(&["--max-steps", "20"]);
     let e = rehearse(&["--fault", "camera-frozen@20", "--max-steps", "80"]);
     assert_eq!(e["state"], "Running(0)", "{e}");
@@ -179,6 +194,7 @@ fn a_frozen_tip_image_stops_the_devices_advance_within_30_mm() {
 /// patient reaches the target.
 #[test]
 fn corrupted_serial_lines_are_neither_lost_nor_doubled() {
+    let _one = one_at_a_time();
     let e = rehearse(&["--corrupt", "0.02", "--max-steps", "600"]);
     assert!(u(&e["board_corrupted_lines"]) >= 1, "{e}");
     // (The two counts need not match one for one, e.g. a line corrupted as the run ends.)
@@ -190,6 +206,7 @@ fn corrupted_serial_lines_are_neither_lost_nor_doubled() {
 /// A retraction pulls both devices back to the lower soft limits and ends the run.
 #[test]
 fn a_retraction_ends_at_the_lower_limits() {
+    let _one = one_at_a_time();
     let e = rehearse(&["--fault", "retract@30", "--max-steps", "600"]);
     assert_eq!(e["state"], "Done(Retracted)", "{e}");
     assert!(e["quick_stop_at"].is_null());
@@ -199,6 +216,7 @@ fn a_retraction_ends_at_the_lower_limits() {
 /// period, the report is written, and the program exits with an error saying so.
 #[test]
 fn sigint_aborts_with_a_quick_stop_and_keeps_the_report() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("r.json");
     let recording = dir.path().join("r.mcap");
@@ -241,6 +259,7 @@ fn sigint_aborts_with_a_quick_stop_and_keeps_the_report() {
 /// a changed policy file or a file that is not a recording is a clear error.
 #[test]
 fn recordings_replay_bit_for_bit() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let agents = dir.path().join("agents");
     std::fs::create_dir(&agents).unwrap();
@@ -325,6 +344,7 @@ fn recordings_replay_bit_for_bit() {
 
 #[test]
 fn the_binary_alone_rehearses_on_its_built_in_agents() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let bin = dir.path().join("hmmarl");
     std::fs::copy(env!("CARGO_BIN_EXE_hmmarl"), &bin).unwrap();
