@@ -248,18 +248,6 @@ impl TreeGraph {
         ))
     }
 
-    /// The node nearest a 3-D point (Euclidean, over the whole tree). This is the *truth* used
-    /// to score localisation in simulation, not a localisation method.
-    pub fn nearest_node(&self, point: &Point3<f64>) -> NodeId {
-        (0..self.nodes.len())
-            .min_by(|&a, &b| {
-                let da = (self.nodes[a].point_mm - point).norm_squared();
-                let db = (self.nodes[b].point_mm - point).norm_squared();
-                da.total_cmp(&db)
-            })
-            .unwrap_or(0)
-    }
-
     /// Whether `ancestor` lies on the path from the insertion to `node` (a node is its own
     /// ancestor).
     pub fn is_ancestor(&self, ancestor: NodeId, node: NodeId) -> bool {

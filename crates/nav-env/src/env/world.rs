@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::Point3;
 use rod_sim::{CArm, TubeNetwork, V3};
 use tsm::{NodeId, Target, TreeGraph};
 use vessel_tree::VesselTree;
@@ -29,20 +29,7 @@ impl World {
             source,
         })?);
         let catalogue = Catalogue::new(&tree)?;
-        let branches = tree
-            .branches()
-            .iter()
-            .map(|b| {
-                (
-                    b.name.clone(),
-                    b.parent.clone(),
-                    b.points_mm.iter().map(v3).collect(),
-                    b.radii_mm.clone(),
-                )
-            })
-            .collect();
-        let ins = tree.insertion();
-        let network = TubeNetwork::new(branches, v3(&ins.point_mm), v3v(&ins.direction))
+        let network = TubeNetwork::from_vessel_tree(&tree)
             .map_err(|source| NavError::Network {
                 anatomy: anatomy.clone(),
                 source,
@@ -89,10 +76,6 @@ pub(super) fn target_at(world: &World, node: NodeId, p: &RegionPoint) -> Result<
 }
 
 pub(super) fn v3(p: &Point3<f64>) -> V3 {
-    V3::new(p.x, p.y, p.z)
-}
-
-pub(super) fn v3v(p: &Vector3<f64>) -> V3 {
     V3::new(p.x, p.y, p.z)
 }
 
