@@ -6,9 +6,9 @@ PYTHON ?= python3.11
 VENV := .venv
 VENV_PYTHON := $(VENV)/bin/python
 
-.PHONY: test fmt-check clippy rust-test python-env python-lint python-test
+.PHONY: test fmt-check clippy doc rust-test python-env python-lint python-test
 
-test: fmt-check clippy rust-test python-lint python-test
+test: fmt-check clippy doc rust-test python-lint python-test
 	@echo "make test: all checks passed"
 
 fmt-check:
@@ -18,6 +18,11 @@ fmt-check:
 clippy:
 	$(CARGO) clippy --locked --all-targets -- -D warnings
 	$(CARGO) clippy --locked -p py-train --all-targets -- -D warnings
+
+# The API documentation of every crate, the pyo3 extension included, with no warning (a broken
+# or private intra-doc link fails).
+doc:
+	RUSTDOCFLAGS="-D warnings" $(CARGO) doc --locked --no-deps --workspace
 
 rust-test:
 	$(CARGO) test --locked

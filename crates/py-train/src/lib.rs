@@ -1,9 +1,9 @@
 //! `hmmarl._native`: the Rust side of the Python package `hmmarl`.
 //!
-//! * [`policy`]: the policy runtime as `hmmarl.Policy`.
-//! * [`env`]: nav-env's navigation environment (`NativeEnv`, `NativeVecEnv`; the Gymnasium
+//! * `policy`: the policy runtime as `hmmarl.Policy`.
+//! * `env`: nav-env's navigation environment (`NativeEnv`, `NativeVecEnv`; the Gymnasium
 //!   classes `hmmarl.NavEnv` / `hmmarl.VecNavEnv` wrap them in Python).
-//! * [`sim`]: the bare rod simulator as `hmmarl.Simulator`.
+//! * `sim`: the bare rod simulator as `hmmarl.Simulator`.
 //!
 //! The bindings own no physics or task logic: they parse configurations, convert arrays, map
 //! errors to exception classes and release the GIL (`py.detach`) while Rust steps.

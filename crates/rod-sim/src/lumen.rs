@@ -88,13 +88,13 @@ pub trait Lumen {
         }
     }
     /// The piece of `hint`'s own vessel that contains `p` best (the local search kept to that
-    /// vessel): where a node may not change vessel ([`guarded_query`]). The default is
-    /// [`Lumen::query_local`].
+    /// vessel): where a node may not change vessel (the simulator's tunnel guard, README
+    /// "Tunnelled nodes"). The default is [`Lumen::query_local`].
     fn query_branch(&self, p: V3, hint: LumenHint, joined: bool) -> LumenHit {
         self.query_local(p, hint, joined)
     }
     /// Whether vessels `a` and `b` (the `branch` of two hints) are one vessel or parent and
-    /// child: an edge joining them is a junction's chord, not a tunnel ([`guarded_query`]). The
+    /// child: an edge joining them is a junction's chord, not a tunnel (the tunnel guard). The
     /// default, for lumens without a topology, is `true` (no edge is tested).
     fn adjacent(&self, _a: u32, _b: u32) -> bool {
         true

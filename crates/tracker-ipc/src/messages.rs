@@ -105,7 +105,7 @@ pub struct ControllerStatus {
     pub sequence: u64,
     /// Time of the control step, nanoseconds since the Unix epoch; not 0.
     pub step_time_ns: u64,
-    /// [`crate::values::Agent`] as its integer value (0 none, 1 A1, 2 A2R, 3 A2L, 4 A3R, 5 A3L).
+    /// [`crate::values::ActiveAgent`] as its integer value (0 none, 1 A1, 2 A2R, 3 A2L, 4 A3R, 5 A3L).
     pub active_agent: u32,
     /// Index of the current sub-task in the route chosen by the task selection module (0-based).
     pub sub_task_index: u32,
