@@ -20,6 +20,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         EnvOptions::evaluation().with_walls_and_slip(has("--compliant"), has("--slip"));
     options.mode = Mode::Hm;
     let mut env = NavEnv::new(tree, options.clone())?;
+    if let Ok(v) = std::env::var("SLACK") {
+        options.expert.slack_limit_mm = v.parse()?;
+    }
+    if let Ok(v) = std::env::var("LAG") {
+        options.expert.catheter_lag_mm = v.parse()?;
+    }
+    if let Ok(v) = std::env::var("SECURE") {
+        options.expert.secure_lag_mm = v.parse()?;
+    }
     let mut expert = Expert::new(options.expert);
     env.reset(task, seed)?;
     for _ in 0..options.limits.max_steps {

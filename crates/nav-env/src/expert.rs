@@ -56,8 +56,17 @@ pub struct ExpertConfig {
     /// How far to pull the wire back when stuck, mm.
     pub retract_mm: f64,
     /// Wire pushed in beyond the tip's progress along the route (shaft bowing), mm, before
-    /// pulling back.
+    /// pulling back on the approach. Where a long brachiocephalic trunk bows the shaft into the
+    /// ascending aorta, a tight limit pulls a tip just engaged in the carotid out again; a loose
+    /// one lets a stuck wire push on in the internal carotid (nav-env README, "The expert's
+    /// slack limits").
     pub slack_limit_mm: f64,
+    /// Catheter pushed in beyond its tip's progress along the route, mm, before pulling it
+    /// back.
+    pub catheter_slack_limit_mm: f64,
+    /// Wire pushed in beyond the tip's progress during an engage scan's probe, mm, before the
+    /// slack is pulled out (a probe must not feed a loop; see [`Expert`]'s engage scan).
+    pub probe_slack_limit_mm: f64,
     /// A side branch off the route closer than this ahead is passed with the tip turned away.
     pub junction_zone_mm: f64,
     /// The branch to enter is engaged once its ostium is this close ahead, mm.
@@ -93,7 +102,9 @@ impl Default for ExpertConfig {
             stuck_steps: 12,
             stuck_progress_mm: 2.0,
             retract_mm: 15.0,
-            slack_limit_mm: 60.0,
+            slack_limit_mm: 75.0,
+            catheter_slack_limit_mm: 60.0,
+            probe_slack_limit_mm: 180.0,
             junction_zone_mm: 20.0,
             engage_zone_mm: 8.0,
             engage_angles: 8,
@@ -385,7 +396,7 @@ impl Expert {
             .base_catheter_slack_mm
             .map_or(catheter_slack, |b| b.min(catheter_slack));
         self.base_catheter_slack_mm = Some(catheter_base);
-        let catheter_bowing = catheter_slack - catheter_base > c.slack_limit_mm;
+        let catheter_bowing = catheter_slack - catheter_base > c.catheter_slack_limit_mm;
         let catheter = if catheter_bowing {
             -0.5
         } else if let Some(v) = catheter_override {
@@ -424,13 +435,13 @@ impl Expert {
             self.phase = Phase::Secure { junction, steps: 0 };
             return (0.0, 0.0);
         }
-        if excess_mm > 3.0 * c.slack_limit_mm {
+        if excess_mm > c.probe_slack_limit_mm {
             // The probes push without looking at the shaft: a tip folded back at the carotid
             // bifurcation does not move, and sixteen probes fed 900 mm of wire into a loop (a
             // generated bovine arch, A123L 0 %). Pull the slack out as on the approach; the scan
-            // resumes with the next probe. At the approach's own limit (60 mm) this cut short
-            // probes that were about to succeed at a Type III arch's long trunk (A23R 100 -> 70 %
-            // on one anatomy), hence three times that.
+            // resumes with the next probe. At the approach's limit of the time (60 mm) this cut
+            // short probes that were about to succeed at a Type III arch's long trunk (A23R
+            // 100 -> 70 % on one anatomy), hence three times that (180 mm).
             self.retracts += 1;
             self.scan = Some((junction, attempt + 1));
             self.phase = Phase::Retract {
