@@ -1,7 +1,8 @@
 //! Prints one expert-driven episode step by step (a diagnostic for tuning the expert):
 //! `cargo run --release -p nav-env --example expert_trace -- TASK ANATOMY.json [SEED] [--hm]
 //! [--compliant] [--slip]` (`--compliant`: the compliant arterial wall, as `hmmarl eval
-//! --compliant-walls`; `--slip`: the drive slip, as `--drive-slip`).
+//! --compliant-walls`; `--slip`: the drive slip, as `--drive-slip`; `SLACK=MM` in the
+//! environment: the expert's approach slack limit, `ExpertConfig::slack_limit_mm`).
 
 use nav_env::{EnvOptions, Expert, Mode, NavEnv, Task};
 use rod_sim::DeviceId;
@@ -22,12 +23,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut env = NavEnv::new(tree, options.clone())?;
     if let Ok(v) = std::env::var("SLACK") {
         options.expert.slack_limit_mm = v.parse()?;
-    }
-    if let Ok(v) = std::env::var("LAG") {
-        options.expert.catheter_lag_mm = v.parse()?;
-    }
-    if let Ok(v) = std::env::var("SECURE") {
-        options.expert.secure_lag_mm = v.parse()?;
     }
     let mut expert = Expert::new(options.expert);
     env.reset(task, seed)?;
