@@ -57,9 +57,9 @@ pub struct ExpertConfig {
     pub retract_mm: f64,
     /// Wire pushed in beyond the tip's progress along the route (shaft bowing), mm, before
     /// pulling back on the approach. Where a long brachiocephalic trunk bows the shaft into the
-    /// ascending aorta, 60 pulls a tip just engaged in the carotid out again; 75 gets through
-    /// there but costs a generated bovine arch's left side (nav-env README, "The expert's slack
-    /// limits": not yet a value that holds everywhere).
+    /// ascending aorta, 60 pulls a tip just engaged in the carotid out again; 70 gets through
+    /// there, 75 costs a generated bovine arch's left side and 90 a bovine Type III's right
+    /// internal carotid (nav-env README, "The expert's slack limits").
     pub slack_limit_mm: f64,
     /// Catheter pushed in beyond its tip's progress along the route, mm, before pulling it
     /// back.
@@ -102,7 +102,7 @@ impl Default for ExpertConfig {
             stuck_steps: 12,
             stuck_progress_mm: 2.0,
             retract_mm: 15.0,
-            slack_limit_mm: 60.0,
+            slack_limit_mm: 70.0,
             catheter_slack_limit_mm: 60.0,
             probe_slack_limit_mm: 180.0,
             junction_zone_mm: 20.0,

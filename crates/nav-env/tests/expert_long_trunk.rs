@@ -1,9 +1,8 @@
 //! The expert where a long brachiocephalic trunk bows the wire: on the held-out Type III arch
 //! heldout-21 and the augmented patient-08 the shaft bows into the ascending aorta while the tip
-//! enters the right common carotid, and at the default approach slack limit (60 mm) the expert
-//! pulls the tip out of the carotid's first 15 mm again and again (A23R 0 of 50 episodes on
-//! both). At 75 mm it gets through; 75 is not the default because it costs a generated bovine
-//! arch's left side (`arch_types.rs`; crates/nav-env README, "The expert's slack limits").
+//! enters the right common carotid. At the old approach slack limit (60 mm) the expert pulled
+//! the tip out of the carotid's first 15 mm again and again (A23R 0 of 50 episodes on both); at
+//! the default 70 mm it gets through (crates/nav-env README, "The expert's slack limits").
 
 use nav_env::{EnvOptions, Expert, ExpertConfig, NavEnv, Task};
 
@@ -33,22 +32,21 @@ fn a23r(tree: vessel_tree::VesselTree, config: ExpertConfig, episode: u64) -> (b
 }
 
 #[test]
-fn at_a_75_mm_slack_limit_the_expert_reaches_the_internal_carotid_past_a_long_trunk() {
-    let looser = ExpertConfig {
-        slack_limit_mm: 75.0,
-        ..ExpertConfig::default()
-    };
+fn at_the_default_slack_limit_the_expert_reaches_the_internal_carotid_past_a_long_trunk() {
+    assert_eq!(ExpertConfig::default().slack_limit_mm, 70.0);
     for name in ["heldout-21", "heldout-patient-08-aug"] {
-        let (success, steps) = a23r(heldout(name), looser, 0);
+        let (success, steps) = a23r(heldout(name), ExpertConfig::default(), 0);
         assert!(success, "{name}: A23R not reached in {steps} steps");
     }
 }
 
 #[test]
-fn at_the_default_slack_limit_the_expert_pulls_out_of_the_carotid() {
-    // The same episode at the default limit (60 mm) fails: the test above is about the
-    // limit, not luck. When a default that holds everywhere is found, this flips.
-    assert_eq!(ExpertConfig::default().slack_limit_mm, 60.0);
-    let (success, steps) = a23r(heldout("heldout-21"), ExpertConfig::default(), 0);
-    assert!(!success, "reached in {steps} steps at the default limit");
+fn at_the_old_60_mm_slack_limit_the_expert_pulls_out_of_the_carotid() {
+    // The same episode at 60 mm fails: the test above is about the limit, not luck.
+    let tighter = ExpertConfig {
+        slack_limit_mm: 60.0,
+        ..ExpertConfig::default()
+    };
+    let (success, steps) = a23r(heldout("heldout-21"), tighter, 0);
+    assert!(!success, "reached in {steps} steps at 60 mm");
 }
