@@ -57,9 +57,9 @@ pub struct ExpertConfig {
     pub retract_mm: f64,
     /// Wire pushed in beyond the tip's progress along the route (shaft bowing), mm, before
     /// pulling back on the approach. Where a long brachiocephalic trunk bows the shaft into the
-    /// ascending aorta, 60 pulls a tip just engaged in the carotid out again; 70 gets through
-    /// there, 75 costs a generated bovine arch's left side and 90 a bovine Type III's right
-    /// internal carotid (nav-env README, "The expert's slack limits").
+    /// ascending aorta, a tight limit pulls a tip just engaged in the carotid out again; a loose
+    /// one lets a stuck wire push on in the internal carotid (the values measured: nav-env
+    /// README, "The expert's slack limits").
     pub slack_limit_mm: f64,
     /// Catheter pushed in beyond its tip's progress along the route, mm, before pulling it
     /// back.
