@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from .._native import Policy
 from ..envs import EnvConfig, VecNavEnv
@@ -297,9 +298,11 @@ def demonstrations(
     num_envs: int = 8,
     threads: int = 1,
     handover: Handover | None = None,
+    desc: str | None = None,
 ) -> list[Episode]:
     """``episodes`` expert episodes (every second one with action noise, labels clean); with
-    ``handover``, from where the earlier agents hand over."""
+    ``handover``, from where the earlier agents hand over. ``desc`` shows a progress bar with
+    that label (hand-over demonstrations of a chained task take minutes)."""
     collector = Collector(
         config,
         min(num_envs, max(1, episodes)),
@@ -310,7 +313,9 @@ def demonstrations(
         handover=handover,
     )
     out: list[Episode] = []
-    while len(out) < episodes:
-        ended, _ = collector.step(None, 1)
-        out.extend(ended)
+    with tqdm(total=episodes, desc=desc, disable=desc is None, dynamic_ncols=True) as bar:
+        while len(out) < episodes:
+            ended, _ = collector.step(None, 1)
+            out.extend(ended)
+            bar.update(min(len(ended), episodes - bar.n))
     return out[:episodes]

@@ -431,6 +431,7 @@ class AgentTrainer:
                     _seed(self.seed, 4),
                     exp.run.num_envs,
                     exp.run.env_threads,
+                    desc=None if self.quiet else f"{self.task} demonstrations",
                 ):
                     self.demos.add(ep)
             # The hand-over demonstrations, shared by the chains (the first chain keeps the
@@ -448,6 +449,7 @@ class AgentTrainer:
                     exp.run.num_envs,
                     exp.run.env_threads,
                     handover=chain.handover,
+                    desc=None if self.quiet else f"{self.task} demonstrations from {chain.task}",
                 ):
                     self.demos.add(ep)
             self.timing.demos += time.perf_counter() - t0
