@@ -120,19 +120,12 @@ def test_time_limit_stops_at_a_checkpoint(tmp_path: Path) -> None:
 
 
 def test_shipped_experiments_load_and_bad_files_name_the_key(tmp_path: Path) -> None:
-    for name in (
-        "hm-marl-1",
-        "hm-marl-1-handover",
-        "hm-marl-1-dagger",
-        "hm-marl-1-dagger-bc",
-        "hm-marl-1-dagger-ema",
-        "hm-marl-1-handover-ema",
-        "hm-marl-1-both",
-        "sa-rl-1",
-        "a2r-scratch",
-    ):
-        exp = load(REPO / "assets" / "train" / f"{name}.toml")
-        assert exp.name == name and exp.agents
+    # Every shipped experiment, so a new file that does not load fails here, not in a user's run.
+    shipped = sorted((REPO / "assets" / "train").glob("*.toml"))
+    assert len(shipped) >= 12
+    for path in shipped:
+        exp = load(path)
+        assert exp.name == path.stem and exp.agents
     cases = {
         "[sac]\nlstm_hiden = 3\n": "unknown key 'lstm_hiden'",
         "[sac]\nwindow = 'x'\n": "window must be an integer",
