@@ -621,3 +621,57 @@ fn import_warns_of_mirrored_sides_unknown_names_and_missing_branches_and_parents
     assert_eq!(parent("left_common_iliac"), "abdominal_aorta");
     assert_eq!(parent("Right_External_Iliac"), "right_common_iliac");
 }
+
+/// The generated training anatomies (`assets/vessels/train-gen/`, assets/vessels/README.md)
+/// regenerate byte for byte from the seed in their name and the arch type and bovine flag they
+/// store, and none comes from a seed reserved for the held-out set.
+#[test]
+fn generated_training_anatomies_regenerate_byte_for_byte_from_unreserved_seeds() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/vessels/train-gen");
+    let tmp = tempfile::tempdir().unwrap();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), 30, "{files:?}");
+    let mut kinds = std::collections::BTreeMap::new();
+    for file in &files {
+        let shipped = std::fs::read(file).unwrap();
+        let json: serde_json::Value = serde_json::from_slice(&shipped).unwrap();
+        let name = json["name"].as_str().unwrap();
+        assert_eq!(Some(name), file.file_stem().and_then(|s| s.to_str()));
+        let seed: u64 = name.strip_prefix("gen-").unwrap().parse().unwrap();
+        assert!(
+            !(90_000..=99_999).contains(&seed),
+            "{name}: seed {seed} is reserved for the held-out set"
+        );
+        let arch = json["arch_type"].as_str().unwrap().replace('_', "-");
+        let bovine = json["bovine"].as_bool().unwrap();
+        *kinds.entry((arch.clone(), bovine)).or_insert(0) += 1;
+        let out = tmp.path().join(format!("{name}.json"));
+        let seed = seed.to_string();
+        let mut args = vec![
+            "vessel",
+            "generate",
+            "--seed",
+            &seed,
+            "--arch-type",
+            &arch,
+            "-o",
+            out.to_str().unwrap(),
+        ];
+        if bovine {
+            args.push("--bovine");
+        }
+        ok(&args);
+        assert!(
+            std::fs::read(&out).unwrap() == shipped,
+            "{name} does not regenerate byte for byte"
+        );
+    }
+    // Five of each arch type, plain and bovine.
+    assert_eq!(kinds.len(), 6, "{kinds:?}");
+    assert!(kinds.values().all(|&n| n == 5), "{kinds:?}");
+}
