@@ -3,10 +3,13 @@ parity, a learning test, time-limited runs, the experiment file's errors and the
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -66,6 +69,47 @@ def test_resume_from_a_checkpoint_continues_bit_for_bit(tmp_path: Path) -> None:
 
     # Same curve except the wall-time column.
     assert curve("straight") == curve("resumed")
+
+
+def test_a_sitting_that_ends_after_its_demonstrations_keeps_them(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import hmmarl.train.trainer as trainer_module
+
+    exp = tiny(demo={"episodes": 4, "pretrain_updates": 20, "bc_weight": 1.0})
+    spec = exp.agents[0]
+    straight = AgentTrainer(exp, spec, tmp_path / "straight", quiet=True)
+    straight.train()
+    saved = tmp_path / "straight" / "demos-own.pt"
+    assert saved.exists()
+
+    # A later sitting that finds only the finished phase (the first one ended before its first
+    # checkpoint) does not collect again and trains exactly as the uninterrupted run.
+    collected: list[int] = []
+    real = trainer_module.demonstrations
+
+    def counting(*args: Any, **kwargs: Any) -> Any:
+        collected.append(args[1])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(trainer_module, "demonstrations", counting)
+    (tmp_path / "again").mkdir()
+    shutil.copy(saved, tmp_path / "again" / "demos-own.pt")
+    again = AgentTrainer(exp, spec, tmp_path / "again", quiet=True)
+    again.train()
+    assert collected == []
+    a, b = _state(straight), _state(again)
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+    # Written for other settings (here: another seed), the file is not used.
+    other = dataclasses.replace(exp, seed=exp.seed + 1)
+    (tmp_path / "other").mkdir()
+    shutil.copy(saved, tmp_path / "other" / "demos-own.pt")
+    AgentTrainer(other, other.agents[0], tmp_path / "other", quiet=True).train()
+    assert collected == [4]
+    kept = torch.load(tmp_path / "other" / "demos-own.pt", weights_only=False)
+    assert kept["key"]["experiment"]["seed"] == exp.seed + 1
 
 
 def test_exported_actor_runs_in_the_rust_runtime_within_1e_5(tmp_path: Path) -> None:

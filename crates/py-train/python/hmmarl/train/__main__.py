@@ -72,8 +72,15 @@ def main(argv: list[str] | None = None) -> int:
     selected = [a for a in exp.agents if not args.agent or a.task in args.agent]
     if args.resume is not None:
         out = args.resume
-        if not any((out / a.task / CHECKPOINT).exists() for a in exp.agents):
-            print(f"hmmarl-train: --resume {out}: no checkpoint there", file=sys.stderr)
+        # A sitting that ended in its demonstration phase left only its finished phases.
+        if not any(
+            (out / a.task / CHECKPOINT).exists() or any((out / a.task).glob("demos-*.pt"))
+            for a in exp.agents
+        ):
+            print(
+                f"hmmarl-train: --resume {out}: no checkpoint or demonstrations there",
+                file=sys.stderr,
+            )
             return 2
     else:
         out = args.out or Path("runs") / exp.name

@@ -5,6 +5,8 @@ each under ``OUT/<TASK>/``. What is written there:
 
 - ``checkpoint.pt``: networks, optimisers, entropy temperature, counters, every RNG state and
   both replays (online and demonstrations), written atomically at each checkpoint;
+- ``demos-<phase>.pt``: each phase of demonstration collection (``own``, ``from-<TASK>``) as
+  soon as it is done, used again by a later sitting that starts before the first checkpoint;
 - ``tb/``: TensorBoard scalars; ``curves.csv`` and ``curve.png``: the evaluation success rate
   (evaluation targets, Rust evaluator) against environment steps;
 - ``eval/<step>/<TASK>.safetensors``: the actor at each evaluation; ``best/<TASK>.safetensors``
@@ -23,7 +25,9 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -36,10 +40,12 @@ from ..evaluation import evaluate
 from .collect import Collector, Handover, Timing, demonstrations
 from .config import CHAIN_PREFIX, AgentSpec, Experiment
 from .heldout import check_training_anatomies
-from .replay import Batch, EpisodeReplay
+from .replay import Batch, Episode, EpisodeReplay
 from .sac import Sac
 
 CHECKPOINT = "checkpoint.pt"
+#: Format tag of a saved demonstration phase (``out/<TASK>/demos-<phase>.pt``).
+DEMOS_FORMAT = "hmmarl-train-demos-1"
 CURVE_FIELDS = [
     "env_steps",
     "updates",
@@ -414,6 +420,38 @@ class AgentTrainer:
 
         learning_curve(self.progress.rows, self.out / "curve.png", self.task)
 
+    def _demo_phase(self, phase: str, collect: Callable[[], list[Episode]]) -> list[Episode]:
+        """One phase of demonstration collection, kept in ``out/demos-<phase>.pt`` as soon as it
+        is done: the first checkpoint comes only after the BC warm start and the first
+        evaluations, and the hand-over demonstrations of an A3 agent take most of an hour, so
+        a sitting that ends before then keeps its finished phases. A file is used again only if
+        it was written for the same experiment, agent and phase and with the same hand-over
+        policies (their SHA-256); each phase has its own seed, so loading it gives the episodes
+        collecting it again would."""
+        import hashlib
+
+        key = {
+            "experiment": self.exp.to_dict(),
+            "task": self.task,
+            "phase": phase,
+            "handover": {
+                name: hashlib.sha256(p.read_bytes()).hexdigest()
+                for name, p in sorted(self.handover_files.items())
+            },
+        }
+        path = self.out / f"demos-{phase}.pt"
+        if path.exists():
+            saved = torch.load(path, weights_only=False)
+            if saved.get("format") == DEMOS_FORMAT and saved.get("key") == key:
+                self._say(f"{self.task}: {len(saved['episodes'])} demonstrations from {path}")
+                return list(saved["episodes"])
+            self._say(f"{self.task}: {path} was written for other settings; collecting again")
+        episodes = collect()
+        tmp = path.with_suffix(".pt.tmp")
+        torch.save({"format": DEMOS_FORMAT, "key": key, "episodes": episodes}, tmp)
+        os.replace(tmp, path)
+        return episodes
+
     # ----------------------------------------------------------------- main loop
     def train(self) -> dict[str, Any]:
         self.out.mkdir(parents=True, exist_ok=True)
@@ -424,14 +462,18 @@ class AgentTrainer:
             n = exp.demo.episodes
             handed = round(n * self.spec.handover_demos) if self.handover_files else 0
             if n - handed > 0:
-                for ep in demonstrations(
-                    self.env_config,
-                    n - handed,
-                    exp.demo.noise,
-                    _seed(self.seed, 4),
-                    exp.run.num_envs,
-                    exp.run.env_threads,
-                    desc=None if self.quiet else f"{self.task} demonstrations",
+                for ep in self._demo_phase(
+                    "own",
+                    partial(
+                        demonstrations,
+                        self.env_config,
+                        n - handed,
+                        exp.demo.noise,
+                        _seed(self.seed, 4),
+                        exp.run.num_envs,
+                        exp.run.env_threads,
+                        desc=None if self.quiet else f"{self.task} demonstrations",
+                    ),
                 ):
                     self.demos.add(ep)
             # The hand-over demonstrations, shared by the chains (the first chain keeps the
@@ -441,15 +483,21 @@ class AgentTrainer:
             ):
                 if count == 0 or chain.handover is None:
                     continue
-                for ep in demonstrations(
-                    chain.config,
-                    count,
-                    exp.demo.noise,
-                    _seed(self.seed, 5) if i == 0 else _seed(self.seed, 5, i),
-                    exp.run.num_envs,
-                    exp.run.env_threads,
-                    handover=chain.handover,
-                    desc=None if self.quiet else f"{self.task} demonstrations from {chain.task}",
+                for ep in self._demo_phase(
+                    f"from-{chain.task}",
+                    partial(
+                        demonstrations,
+                        chain.config,
+                        count,
+                        exp.demo.noise,
+                        _seed(self.seed, 5) if i == 0 else _seed(self.seed, 5, i),
+                        exp.run.num_envs,
+                        exp.run.env_threads,
+                        handover=chain.handover,
+                        desc=None
+                        if self.quiet
+                        else f"{self.task} demonstrations from {chain.task}",
+                    ),
                 ):
                     self.demos.add(ep)
             self.timing.demos += time.perf_counter() - t0
