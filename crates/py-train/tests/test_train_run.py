@@ -98,6 +98,7 @@ def test_a_sitting_that_ends_after_its_demonstrations_keeps_them(
     again = AgentTrainer(exp, spec, tmp_path / "again", quiet=True)
     again.train()
     assert collected == []
+    assert again.timing.demos == torch.load(saved, weights_only=False)["seconds"] > 0
     a, b = _state(straight), _state(again)
     for k in a:
         assert torch.equal(a[k], b[k]), k

@@ -444,11 +444,19 @@ class AgentTrainer:
             saved = torch.load(path, weights_only=False)
             if saved.get("format") == DEMOS_FORMAT and saved.get("key") == key:
                 self._say(f"{self.task}: {len(saved['episodes'])} demonstrations from {path}")
+                # The timings report what collecting cost, not what loading did.
+                # (0 for files of the first version of this cache, which kept no time).
+                self.timing.demos += float(saved.get("seconds", 0.0))
                 return list(saved["episodes"])
             self._say(f"{self.task}: {path} was written for other settings; collecting again")
+        t0 = time.perf_counter()
         episodes = collect()
+        seconds = time.perf_counter() - t0
+        self.timing.demos += seconds
         tmp = path.with_suffix(".pt.tmp")
-        torch.save({"format": DEMOS_FORMAT, "key": key, "episodes": episodes}, tmp)
+        torch.save(
+            {"format": DEMOS_FORMAT, "key": key, "seconds": seconds, "episodes": episodes}, tmp
+        )
         os.replace(tmp, path)
         return episodes
 
@@ -458,7 +466,6 @@ class AgentTrainer:
         resumed = self.load()
         exp = self.exp
         if resumed is None and exp.demo.episodes > 0:
-            t0 = time.perf_counter()
             n = exp.demo.episodes
             handed = round(n * self.spec.handover_demos) if self.handover_files else 0
             if n - handed > 0:
@@ -500,7 +507,6 @@ class AgentTrainer:
                     ),
                 ):
                     self.demos.add(ep)
-            self.timing.demos += time.perf_counter() - t0
         if resumed is None and exp.demo.pretrain_updates > 0:
             t0 = time.perf_counter()
             s = exp.sac
