@@ -644,7 +644,7 @@ fn generated_training_anatomies_regenerate_byte_for_byte_from_unreserved_seeds()
         assert_eq!(Some(name), file.file_stem().and_then(|s| s.to_str()));
         let seed: u64 = name.strip_prefix("gen-").unwrap().parse().unwrap();
         assert!(
-            !(90_000..=99_999).contains(&seed),
+            !vessel_tree::generator::heldout::is_reserved_seed(seed),
             "{name}: seed {seed} is reserved for the held-out set"
         );
         let arch = json["arch_type"].as_str().unwrap().replace('_', "-");

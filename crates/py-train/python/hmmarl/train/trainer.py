@@ -16,6 +16,7 @@ each under ``OUT/<TASK>/``. What is written there:
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import os
@@ -333,10 +334,9 @@ class AgentTrainer:
             "torch": torch.__version__,
         }
         if self.handover_files:
-            import hashlib
-
+            digests = self._handover_digests()
             out["handover"] = {
-                name: {"path": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest()}
+                name: {"path": str(p), "sha256": digests[name]}
                 for name, p in self.handover_files.items()
             }
             tasks = [c.task for c in self.chains]
@@ -420,6 +420,13 @@ class AgentTrainer:
 
         learning_curve(self.progress.rows, self.out / "curve.png", self.task)
 
+    def _handover_digests(self) -> dict[str, str]:
+        """SHA-256 of each frozen earlier agent's file, by sub-task name."""
+        return {
+            name: hashlib.sha256(p.read_bytes()).hexdigest()
+            for name, p in sorted(self.handover_files.items())
+        }
+
     def _demo_phase(self, phase: str, collect: Callable[[], list[Episode]]) -> list[Episode]:
         """One phase of demonstration collection, kept in ``out/demos-<phase>.pt`` as soon as it
         is done: the first checkpoint comes only after the BC warm start and the first
@@ -428,16 +435,11 @@ class AgentTrainer:
         it was written for the same experiment, agent and phase and with the same hand-over
         policies (their SHA-256); each phase has its own seed, so loading it gives the episodes
         collecting it again would."""
-        import hashlib
-
         key = {
             "experiment": self.exp.to_dict(),
             "task": self.task,
             "phase": phase,
-            "handover": {
-                name: hashlib.sha256(p.read_bytes()).hexdigest()
-                for name, p in sorted(self.handover_files.items())
-            },
+            "handover": self._handover_digests(),
         }
         path = self.out / f"demos-{phase}.pt"
         if path.exists():
