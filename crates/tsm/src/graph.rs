@@ -67,17 +67,14 @@ impl TreeGraph {
                 why: "must be a finite positive length",
             });
         }
-        if tree.branches().is_empty() {
-            return Err(TsmError::EmptyTree {
-                tree: tree.name().to_owned(),
-            });
-        }
+        // No checks of the branches here: a `VesselTree` is validated when it is built (a root
+        // first, parents before children, >= 2 finite points per branch with one positive radius
+        // each, the insertion on a branch) and immutable afterwards.
         let mut nodes = Vec::new();
         let mut branch_start = Vec::with_capacity(tree.branches().len());
         let mut adjacency: Vec<Vec<(NodeId, f64)>> = Vec::new();
         let mut branch_names = Vec::with_capacity(tree.branches().len());
         for (branch_id, branch) in tree.branches().iter().enumerate() {
-            validate_branch(branch)?;
             let first = nodes.len();
             branch_start.push(first);
             branch_names.push(branch.name.clone());
@@ -113,21 +110,9 @@ impl TreeGraph {
         }
         // Junctions: child's first node to the parent node nearest the take-off arc length.
         for (branch_id, branch) in tree.branches().iter().enumerate() {
-            let Some(parent_name) = &branch.parent else {
-                if branch_id != 0 {
-                    return Err(TsmError::SecondRoot {
-                        branch: branch.name.clone(),
-                    });
-                }
+            let Some(parent) = tree.parent(branch_id) else {
                 continue;
             };
-            let parent = branch_names[..branch_id]
-                .iter()
-                .position(|n| n == parent_name)
-                .ok_or_else(|| TsmError::UnknownParent {
-                    branch: branch.name.clone(),
-                    parent: parent_name.clone(),
-                })?;
             let child_first = branch_start[branch_id];
             let joint = nearest_on_branch(&nodes, &branch_start, parent, branch.takeoff_mm);
             let d = (nodes[child_first].point_mm - nodes[joint].point_mm)
@@ -136,12 +121,7 @@ impl TreeGraph {
             adjacency[joint].push((child_first, d));
             adjacency[child_first].push((joint, d));
         }
-        let insertion_branch = branch_names
-            .iter()
-            .position(|n| *n == tree.insertion().branch)
-            .ok_or_else(|| TsmError::UnknownBranch {
-                name: tree.insertion().branch.clone(),
-            })?;
+        let insertion_branch = tree.insertion_branch();
         let range = branch_start[insertion_branch]
             ..branch_start
                 .get(insertion_branch + 1)
@@ -339,36 +319,4 @@ fn nearest_on_branch(
                 .total_cmp(&(nodes[b].arc_mm - arc_mm).abs())
         })
         .unwrap_or(first)
-}
-
-fn validate_branch(branch: &vessel_tree::Branch) -> Result<(), TsmError> {
-    if branch.points_mm.is_empty() {
-        return Err(TsmError::EmptyBranch {
-            branch: branch.name.clone(),
-        });
-    }
-    if branch.points_mm.len() != branch.radii_mm.len() {
-        return Err(TsmError::RadiiLength {
-            branch: branch.name.clone(),
-            points: branch.points_mm.len(),
-            radii: branch.radii_mm.len(),
-        });
-    }
-    for (index, (p, r)) in branch.points_mm.iter().zip(&branch.radii_mm).enumerate() {
-        if !p.coords.iter().all(|c| c.is_finite()) {
-            return Err(TsmError::BadValue {
-                branch: branch.name.clone(),
-                index,
-                what: "point",
-            });
-        }
-        if !(r.is_finite() && *r > 0.0) {
-            return Err(TsmError::BadValue {
-                branch: branch.name.clone(),
-                index,
-                what: "radius",
-            });
-        }
-    }
-    Ok(())
 }
