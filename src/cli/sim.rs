@@ -96,8 +96,7 @@ pub(crate) fn load_devices(spec: &str) -> Result<DeviceSet> {
 
 fn load_network(path: &Path) -> Result<TubeNetwork> {
     let tree = VesselTree::load(path)?;
-    TubeNetwork::from_vessel_tree(&tree)
-        .with_context(|| format!("{}: cannot build the lumen", path.display()))
+    Ok(TubeNetwork::from_vessel_tree(&tree))
 }
 
 /// The one header an action script may start with (the `--actions` help documents it).
@@ -309,7 +308,7 @@ fn bench(anatomy: Option<&Path>, steps: u64, json: bool) -> Result<()> {
             } else {
                 let preset = vessel_tree::generator::find_preset("patient-01")?;
                 let tree = vessel_tree::generator::generate_preset(&preset)?;
-                TubeNetwork::from_vessel_tree(&tree)?
+                TubeNetwork::from_vessel_tree(&tree)
             }
         }
     };

@@ -29,7 +29,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Err(_) => 1,
     };
     let tree = vessel_tree::VesselTree::load(&path)?;
-    let net = TubeNetwork::from_vessel_tree(&tree)?
+    let net = TubeNetwork::from_vessel_tree(&tree)
         .with_mouth_search(std::env::var("MOUTH").map_or(true, |v| v != "0"));
     let route = net.route_to("rcca").ok_or("no route to rcca")?;
     let bct = net.branch_index("bct").ok_or("no branch called bct")?;

@@ -88,15 +88,6 @@ pub enum NavError {
         /// Given.
         got: usize,
     },
-    /// The simulator's tube network could not be built from the anatomy.
-    #[error("anatomy `{anatomy}`: building the simulator's tube network: {source}")]
-    Network {
-        /// Anatomy name.
-        anatomy: String,
-        /// rod-sim's error.
-        #[source]
-        source: rod_sim::lumen::NetworkError,
-    },
     /// The episode's start state (devices placed along the route) did not fit the simulator.
     #[error("anatomy `{anatomy}`: simulator: restoring the start state: {source}")]
     Restore {
@@ -131,25 +122,6 @@ mod tests {
         e.source()
             .and_then(|s| s.downcast_ref::<T>())
             .unwrap_or_else(|| panic!("{e} has no source of the expected type"))
-    }
-
-    #[test]
-    fn a_network_error_carries_rod_sims_error() {
-        let source = rod_sim::TubeNetwork::new(
-            Vec::<rod_sim::BranchSpec>::new(),
-            rod_sim::V3::new(0.0, 0.0, 0.0),
-            rod_sim::V3::new(0.0, 0.0, 1.0),
-        )
-        .unwrap_err();
-        let e = NavError::Network {
-            anatomy: "patient-01".into(),
-            source: source.clone(),
-        };
-        assert_eq!(source_of::<rod_sim::lumen::NetworkError>(&e), &source);
-        assert_eq!(
-            e.to_string(),
-            format!("anatomy `patient-01`: building the simulator's tube network: {source}")
-        );
     }
 
     #[test]

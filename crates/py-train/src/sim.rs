@@ -141,9 +141,7 @@ impl Simulator {
         if !(carm.0.is_finite() && carm.1.is_finite()) {
             return Err(EnvConfigError::new_err("carm angles must be finite"));
         }
-        let network = TubeNetwork::from_vessel_tree(&tree)
-            .map_err(|err| crate::AnatomyError::new_err(format!("{anatomy}: {err}")))?
-            .with_mouth_search(mouth_search);
+        let network = TubeNetwork::from_vessel_tree(&tree).with_mouth_search(mouth_search);
         Ok(Self {
             sim: rod_sim::Simulator::new(network, devices, params),
             carm: CArm {

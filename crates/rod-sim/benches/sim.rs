@@ -10,7 +10,7 @@ use std::time::Duration;
 fn patient01() -> TubeNetwork {
     let preset = vessel_tree::generator::find_preset("patient-01").expect("preset");
     let tree = vessel_tree::generator::generate_preset(&preset).expect("generate");
-    TubeNetwork::from_vessel_tree(&tree).expect("network")
+    TubeNetwork::from_vessel_tree(&tree)
 }
 
 fn benches(c: &mut Criterion) {

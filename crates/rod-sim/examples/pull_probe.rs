@@ -16,7 +16,7 @@ fn main() {
         .find_map(|a| a.strip_prefix("push=").and_then(|v| v.parse().ok()))
         .unwrap_or(750);
     let tree = vessel_tree::VesselTree::load(format!("assets/vessels/{anatomy}.json")).unwrap();
-    let net = TubeNetwork::from_vessel_tree(&tree).unwrap();
+    let net = TubeNetwork::from_vessel_tree(&tree);
     let mut devices = DeviceSet::preset("realistic").unwrap();
     devices.wall = if compliant {
         WallModel::arterial()

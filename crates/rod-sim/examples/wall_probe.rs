@@ -20,7 +20,7 @@ fn main() {
     ] {
         let mut devices = DeviceSet::preset("realistic").expect("preset");
         devices.wall = wall;
-        let net = TubeNetwork::from_vessel_tree(&tree).expect("network");
+        let net = TubeNetwork::from_vessel_tree(&tree);
         let mut sim = two_devices_to_carotid(net, devices, 700.0, "rica").expect("route");
         if let Some(it) = std::env::var("ITER").ok().and_then(|v| v.parse().ok()) {
             let mut p = *sim.params();

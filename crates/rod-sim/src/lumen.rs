@@ -11,6 +11,8 @@
 //! (a tree of polyline tubes with per-point radii, built from a `vessel_tree::VesselTree` or by
 //! hand, e.g. a Y bifurcation).
 
+use std::sync::Arc;
+
 use crate::device::WallClass;
 use crate::v3::V3;
 use serde::{Deserialize, Serialize};
@@ -316,8 +318,8 @@ pub struct TubeBranch {
 /// A tree of polyline tubes (tapered between points); the lumen is the union of all segment
 /// capsules. Local search visits the hint's segment window, the parent around the take-off and
 /// children whose take-off lies in the window, then re-centres on the best segment a few times;
-/// if the node is still far outside, a global scan (in fixed order) takes over.
-#[derive(Debug, Clone, PartialEq)]
+/// if the node is still far outside, a global search (vessel-tree's BVH) takes over.
+#[derive(Debug, Clone)]
 pub struct TubeNetwork {
     branches: Vec<TubeBranch>,
     /// children[b] = (child branch, parent segment of its take-off), in branch order.
@@ -335,6 +337,23 @@ pub struct TubeNetwork {
     segments: Vec<Vec<Segment>>,
     /// Per branch, its wall class (from its name, [`WallClass::of_branch`]).
     wall_classes: Vec<WallClass>,
+    /// The validated anatomy of the same branches: its BVH answers the global search.
+    tree: Arc<vessel_tree::VesselTree>,
+}
+
+/// Networks are equal when their branches, entry and search settings are (the tree is built
+/// from the same branches, so it is left out: `VesselTree` has no equality).
+impl PartialEq for TubeNetwork {
+    fn eq(&self, other: &Self) -> bool {
+        self.branches == other.branches
+            && self.children == other.children
+            && self.mouth == other.mouth
+            && self.mouth_search == other.mouth_search
+            && self.entry == other.entry
+            && self.is_leaf == other.is_leaf
+            && self.segments == other.segments
+            && self.wall_classes == other.wall_classes
+    }
 }
 
 /// Static data of one centerline segment: start, edge, squared length, unit tangent, end radii
@@ -397,77 +416,98 @@ const WINDOW: i64 = 4;
 /// reassign it, mm ([`Lumen::query`]; [`Lumen::query_local`] never scans globally).
 const GLOBAL_SCAN_MM: f64 = 2.0;
 
-/// Why a tube network could not be built.
+/// Why a tube network could not be built: the branches and entry do not make a valid vessel
+/// tree (vessel-tree's validation, which names the branch, point and rule).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum NetworkError {
-    /// A branch has fewer than two points or mismatched radii.
-    #[error(
-        "branch `{name}`: needs >= 2 points and one radius per point (got {points} points, {radii} radii)"
-    )]
-    BadBranch {
-        /// Branch name.
-        name: String,
-        /// Number of points.
-        points: usize,
-        /// Number of radii.
-        radii: usize,
-    },
-    /// A parent name does not exist or comes after its child.
-    #[error("branch `{name}`: parent `{parent}` not found before it")]
-    UnknownParent {
-        /// Branch name.
-        name: String,
-        /// Parent name.
-        parent: String,
-    },
-    /// The network has no branches.
-    #[error("the network has no branches")]
-    Empty,
+#[error("the tube network is not a valid vessel tree: {source}")]
+pub struct NetworkError {
+    /// What the validation refused.
+    #[source]
+    pub source: vessel_tree::TreeError,
 }
 
 impl TubeNetwork {
     /// Builds a network from branches, parents first, and the entry point and direction. The
     /// take-off segment of each child is the parent segment nearest to the child's first point.
-    /// Takes anything convertible into a [`BranchSpec`], so the older tuple form
+    /// The branches and the entry must make a valid `vessel_tree::VesselTree` (one root first,
+    /// parents before children, >= 2 points a branch with a positive radius each, each child
+    /// starting inside its parent, the entry inside a branch): the network's global search is
+    /// that tree's. Takes anything convertible into a [`BranchSpec`], so the older tuple form
     /// `(name, parent, points, radii)` is accepted too.
     pub fn new<B: Into<BranchSpec>>(
         branches: Vec<B>,
         entry_point: V3,
         entry_direction: V3,
     ) -> Result<TubeNetwork, NetworkError> {
-        if branches.is_empty() {
-            return Err(NetworkError::Empty);
+        let specs: Vec<BranchSpec> = branches.into_iter().map(Into::into).collect();
+        let p3 = |v: V3| nalgebra::Point3::new(v.x, v.y, v.z);
+        let mut parts: Vec<vessel_tree::Branch> = Vec::with_capacity(specs.len());
+        for spec in &specs {
+            // The take-off is where the child's first point projects onto its parent; a parent
+            // that is missing, later or malformed leaves it at 0 for the validation to name.
+            let takeoff_mm = spec
+                .parent
+                .as_ref()
+                .and_then(|pn| specs.iter().take(parts.len()).find(|b| &b.name == pn))
+                .filter(|pb| pb.points.len() >= 2 && !spec.points.is_empty())
+                .map_or(0.0, |pb| projected_arc(&pb.points, spec.points[0]));
+            parts.push(vessel_tree::Branch {
+                name: spec.name.clone(),
+                parent: spec.parent.clone(),
+                takeoff_mm,
+                points_mm: spec.points.iter().copied().map(p3).collect(),
+                radii_mm: spec.radii.clone(),
+            });
         }
-        let mut out: Vec<TubeBranch> = Vec::with_capacity(branches.len());
-        for spec in branches {
-            let BranchSpec {
-                name,
-                parent,
-                points,
-                radii,
-            } = spec.into();
-            if points.len() < 2 || points.len() != radii.len() {
-                return Err(NetworkError::BadBranch {
-                    name,
-                    points: points.len(),
-                    radii: radii.len(),
-                });
-            }
-            let parent_ref = match parent {
-                None => None,
-                Some(pn) => {
-                    let Some(pi) = out.iter().position(|b| b.name == pn) else {
-                        return Err(NetworkError::UnknownParent { name, parent: pn });
-                    };
-                    let seg = nearest_segment(&out[pi], points[0]).0;
-                    Some((pi as u32, seg as u32))
+        // The devices enter the first branch whose tube holds the entry point (the root if
+        // none does: the validation then reports the entry outside the lumen).
+        let entry_branch = specs
+            .iter()
+            .find(|b| {
+                b.points.len() >= 2 && b.points.len() == b.radii.len() && {
+                    let (s, d) = nearest_segment(&b.points, entry_point);
+                    d <= b.radii[s].max(b.radii[s + 1])
                 }
-            };
+            })
+            .or(specs.first())
+            .map_or_else(String::new, |b| b.name.clone());
+        let d = entry_direction.normalized_or(V3::new(0.0, 0.0, 1.0));
+        let tree = vessel_tree::VesselTree::from_parts(
+            "tube-network".into(),
+            None,
+            false,
+            parts,
+            vessel_tree::Insertion {
+                branch: entry_branch,
+                point_mm: p3(entry_point),
+                direction: nalgebra::Vector3::new(d.x, d.y, d.z),
+            },
+            Vec::new(),
+        )
+        .map_err(|source| NetworkError { source })?;
+        Ok(TubeNetwork::on_tree(
+            Arc::new(tree),
+            entry_point,
+            entry_direction,
+        ))
+    }
+
+    /// The network of `tree`, entered at `entry_point` towards `entry_direction`. The
+    /// take-off segment of each child is the parent segment nearest to the child's first point.
+    fn on_tree(tree: Arc<vessel_tree::VesselTree>, entry_point: V3, entry_direction: V3) -> Self {
+        let v3 = |p: &nalgebra::Point3<f64>| V3::new(p.x, p.y, p.z);
+        let mut out: Vec<TubeBranch> = Vec::with_capacity(tree.branches().len());
+        for (i, b) in tree.branches().iter().enumerate() {
+            let points: Vec<V3> = b.points_mm.iter().map(v3).collect();
+            let parent = tree.parent(i).map(|pi| {
+                let seg = nearest_segment(&out[pi].points, points[0]).0;
+                (pi as u32, seg as u32)
+            });
             out.push(TubeBranch {
-                name,
+                name: b.name.clone(),
                 points,
-                radii,
-                parent: parent_ref,
+                radii: b.radii_mm.clone(),
+                parent,
             });
         }
         let mut children = vec![Vec::new(); out.len()];
@@ -476,7 +516,7 @@ impl TubeNetwork {
             if let Some((p, seg)) = b.parent {
                 let parent = &out[p as usize];
                 let inside = |q: V3| {
-                    let (s, d) = nearest_segment(parent, q);
+                    let (s, d) = nearest_segment(&parent.points, q);
                     d < parent.radii[s].max(parent.radii[s + 1])
                 };
                 let m = (0..b.points.len() - 1)
@@ -525,9 +565,10 @@ impl TubeNetwork {
             },
             is_leaf,
             segments,
+            tree,
         };
         net.entry.hint = net.global(entry_point).hint;
-        Ok(net)
+        net
     }
 
     /// Whether the local lumen search covers each side branch's whole mouth (its first stretch,
@@ -546,24 +587,13 @@ impl TubeNetwork {
 
     /// Builds the network of a vessel tree: every branch with its radii and parent, and the
     /// tree's insertion as the entry.
-    pub fn from_vessel_tree(tree: &vessel_tree::VesselTree) -> Result<TubeNetwork, NetworkError> {
-        let branches = tree
-            .branches()
-            .iter()
-            .map(|b| {
-                let pts = b.points_mm.iter().map(|p| V3::new(p.x, p.y, p.z)).collect();
-                BranchSpec {
-                    name: b.name.clone(),
-                    parent: b.parent.clone(),
-                    points: pts,
-                    radii: b.radii_mm.clone(),
-                }
-            })
-            .collect::<Vec<_>>();
+    /// Never fails: a `VesselTree` is validated when built.
+    pub fn from_vessel_tree(tree: &vessel_tree::VesselTree) -> TubeNetwork {
         let ins = tree.insertion();
         let p = &ins.point_mm;
         let d = &ins.direction;
-        TubeNetwork::new(branches, V3::new(p.x, p.y, p.z), V3::new(d.x, d.y, d.z))
+        let (entry, direction) = (V3::new(p.x, p.y, p.z), V3::new(d.x, d.y, d.z));
+        TubeNetwork::on_tree(Arc::new(tree.clone()), entry, direction)
     }
 
     /// Clearance of `p` (largest `radius - distance` over every segment, scanned in fixed
@@ -791,27 +821,24 @@ impl TubeNetwork {
         self.segment_hit(best.0, best.1, p, false)
     }
 
+    /// The piece of largest clearance over the whole network (first in branch and segment
+    /// order on ties): vessel-tree's BVH search ([`vessel_tree::VesselTree::best_containing`]),
+    /// linearised here like every other hit.
     fn global(&self, p: V3) -> LumenHit {
-        let mut best = (0usize, 0usize, f64::NEG_INFINITY);
-        let mut found = false;
-        for b in 0..self.segments.len() {
-            for (s, seg) in self.segments[b].iter().enumerate() {
-                let c = seg.closest(p).clearance;
-                if !found || c > best.2 {
-                    best = (b, s, c);
-                    found = true;
-                }
-            }
-        }
-        self.segment_hit(best.0, best.1, p, false).0
+        let hit = self
+            .tree
+            .best_containing(&nalgebra::Point3::new(p.x, p.y, p.z));
+        self.segment_hit(hit.segment.branch, hit.segment.segment, p, false)
+            .0
     }
 }
 
-fn nearest_segment(b: &TubeBranch, p: V3) -> (usize, f64) {
+/// The closest segment of the polyline `points` to `p` and the distance to it (first on ties).
+fn nearest_segment(points: &[V3], p: V3) -> (usize, f64) {
     let mut best = (0usize, f64::INFINITY);
-    for s in 0..b.points.len() - 1 {
-        let a = b.points[s];
-        let e = b.points[s + 1] - a;
+    for s in 0..points.len() - 1 {
+        let a = points[s];
+        let e = points[s + 1] - a;
         let len2 = e.norm2();
         let t = if len2 > 0.0 {
             ((p - a).dot(e) / len2).clamp(0.0, 1.0)
@@ -824,6 +851,24 @@ fn nearest_segment(b: &TubeBranch, p: V3) -> (usize, f64) {
         }
     }
     best
+}
+
+/// Arc length along the polyline `points` (from its first point) of the point nearest `p`.
+fn projected_arc(points: &[V3], p: V3) -> f64 {
+    let (s, _) = nearest_segment(points, p);
+    let before: f64 = points
+        .windows(2)
+        .take(s)
+        .map(|w| (w[1] - w[0]).norm())
+        .sum();
+    let (a, e) = (points[s], points[s + 1] - points[s]);
+    let len2 = e.norm2();
+    let t = if len2 > 0.0 {
+        ((p - a).dot(e) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    before + t * len2.sqrt()
 }
 
 impl TubeNetwork {
@@ -1059,6 +1104,57 @@ pub(crate) fn path_inside<L: Lumen + ?Sized>(
 mod tests {
     use super::*;
 
+    /// The global search before it was vessel-tree's: every segment in branch and segment
+    /// order, the first of the largest clearance by rod-sim's own segment arithmetic.
+    fn linear_scan(net: &TubeNetwork, p: V3) -> LumenHint {
+        let mut best = (0usize, 0usize, f64::NEG_INFINITY);
+        let mut found = false;
+        for (b, segs) in net.segments.iter().enumerate() {
+            for (s, seg) in segs.iter().enumerate() {
+                let c = seg.closest(p).clearance;
+                if !found || c > best.2 {
+                    best = (b, s, c);
+                    found = true;
+                }
+            }
+        }
+        LumenHint {
+            branch: best.0 as u32,
+            segment: best.1 as u32,
+        }
+    }
+
+    #[test]
+    fn the_global_search_is_the_linear_scan_it_replaced() {
+        use rand::{RngExt, SeedableRng};
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/vessels");
+        for name in ["patient-02", "patient-07", "phantom"] {
+            let tree = vessel_tree::VesselTree::load(format!("{dir}/{name}.json")).unwrap();
+            let net = TubeNetwork::from_vessel_tree(&tree);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+            let mut outside = 0;
+            for b in net.branches() {
+                for (i, c) in b.points.iter().enumerate() {
+                    // Points in and around every centerline point, up to 3 radii off it: inside,
+                    // near the wall and far outside, where the fall-back runs.
+                    for _ in 0..6 {
+                        let mut u = || rng.random_range(-3.0..=3.0f64) * b.radii[i];
+                        let p = *c + V3::new(u(), u(), u());
+                        let got = net.global(p);
+                        assert_eq!(got.hint, linear_scan(&net, p), "{name}: {p:?}");
+                        outside += usize::from(got.clearance(p) < -GLOBAL_SCAN_MM);
+                    }
+                }
+            }
+            assert!(outside > 1000, "{name}: only {outside} points far outside");
+        }
+        let nan = V3::new(f64::NAN, 0.0, 0.0);
+        let net = TubeNetwork::from_vessel_tree(
+            &vessel_tree::VesselTree::load(format!("{dir}/patient-01.json")).unwrap(),
+        );
+        assert_eq!(net.global(nan).hint, linear_scan(&net, nan));
+    }
+
     fn spec(name: &str, parent: Option<&str>, points: Vec<V3>) -> BranchSpec {
         let radii = vec![2.0; points.len()];
         BranchSpec {
@@ -1098,13 +1194,33 @@ mod tests {
     fn a_branch_naming_a_later_parent_is_refused() {
         let mut branches = y();
         branches.swap(0, 1);
-        assert_eq!(
-            TubeNetwork::new(branches, V3::ZERO, V3::new(0.0, 0.0, 1.0)),
-            Err(NetworkError::UnknownParent {
-                name: "side".into(),
-                parent: "trunk".into()
-            })
+        let e = TubeNetwork::new(branches, V3::ZERO, V3::new(0.0, 0.0, 1.0)).unwrap_err();
+        assert!(
+            matches!(
+                &e.source,
+                vessel_tree::TreeError::ParentAfterChild { branch, parent, .. }
+                    if branch == "side" && parent == "trunk"
+            ),
+            "{e}"
         );
+    }
+
+    #[test]
+    fn malformed_branches_and_an_entry_outside_are_refused_by_name() {
+        let mut short = y();
+        short[1].points.truncate(1);
+        short[1].radii.truncate(1);
+        let e = TubeNetwork::new(short, V3::ZERO, V3::new(0.0, 0.0, 1.0)).unwrap_err();
+        assert!(
+            matches!(&e.source, vessel_tree::TreeError::TooFewPoints { branch, count: 1 } if branch == "side"),
+            "{e}"
+        );
+        let e = TubeNetwork::new(y(), V3::new(40.0, 0.0, 0.0), V3::new(0.0, 0.0, 1.0)).unwrap_err();
+        assert!(
+            matches!(&e.source, vessel_tree::TreeError::InsertionOutsideLumen { branch, .. } if branch == "trunk"),
+            "{e}"
+        );
+        assert!(e.to_string().contains("trunk"), "{e}");
     }
 
     /// An "arch" along x (radius 5 mm) with two children rising side by side from it, 10 mm

@@ -31,7 +31,7 @@ fn run(anatomy: &str, pattern: Pattern, wall: WallModel, seed: u64, grip: [f64; 
         env!("CARGO_MANIFEST_DIR")
     );
     let tree = vessel_tree::VesselTree::load(&path).unwrap();
-    let net = TubeNetwork::from_vessel_tree(&tree).unwrap();
+    let net = TubeNetwork::from_vessel_tree(&tree);
     let mut devices = DeviceSet::preset("realistic").unwrap();
     devices.wall = wall;
     let params = SimParams {

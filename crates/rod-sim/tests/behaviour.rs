@@ -126,7 +126,7 @@ fn mean_push_force_through_the_arch(mu: f64, tight: bool) -> f64 {
         "/../../assets/vessels/patient-01.json"
     ))
     .unwrap();
-    let net = TubeNetwork::from_vessel_tree(&tree).unwrap();
+    let net = TubeNetwork::from_vessel_tree(&tree);
     let route = net.route_to("ascending_aorta").unwrap();
     let params = friction_params(mu, tight);
     let mut sim = Simulator::new(net.clone(), DeviceSet::preset("realistic").unwrap(), params);
@@ -389,7 +389,7 @@ fn route_from_the_femoral_leaf_climbs_to_the_arch_and_descends_into_the_rcca() {
         "/../../assets/vessels/patient-01.json"
     ))
     .unwrap();
-    let net = TubeNetwork::from_vessel_tree(&tree).unwrap();
+    let net = TubeNetwork::from_vessel_tree(&tree);
     let route = net.route_to("rcca").unwrap();
     let len: f64 = route.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
     // Domain notes: insertion to carotid roughly 700-800 mm.
@@ -416,9 +416,7 @@ fn slow_push_at_the_bct(mouth_search: bool, rotation_deg: f64, substeps: u32) ->
         "/../../assets/vessels/patient-01.json"
     );
     let tree = vessel_tree::VesselTree::load(path).unwrap();
-    let net = TubeNetwork::from_vessel_tree(&tree)
-        .unwrap()
-        .with_mouth_search(mouth_search);
+    let net = TubeNetwork::from_vessel_tree(&tree).with_mouth_search(mouth_search);
     let route = net.route_to("rcca").unwrap();
     let takeoff = net.branches()[net.branch_index("bct").unwrap()].points[0];
     let mut along = 0.0;

@@ -16,7 +16,7 @@ fn push_up_the_carotid(schedule: CompliantSolve, split_depth: u32) -> (usize, us
         "/../../assets/vessels/patient-01.json"
     ))
     .unwrap();
-    let net = TubeNetwork::from_vessel_tree(&tree).unwrap();
+    let net = TubeNetwork::from_vessel_tree(&tree);
     let route = net.route_to("rica").unwrap();
     let len: f64 = route.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
     let mut devices = DeviceSet::preset("realistic").unwrap();

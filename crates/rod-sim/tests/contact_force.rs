@@ -16,7 +16,7 @@ fn wall_force_in_the_arch_stays_physical() {
         "/../../assets/vessels/patient-01.json"
     ))
     .unwrap();
-    let net = TubeNetwork::from_vessel_tree(&tree).unwrap();
+    let net = TubeNetwork::from_vessel_tree(&tree);
     let devices = DeviceSet::preset("realistic").unwrap();
     let mut sim = two_devices_to_carotid(net, devices, 700.0, "rica").unwrap();
     let mut worst = 0.0f64;

@@ -29,12 +29,7 @@ impl World {
             source,
         })?);
         let catalogue = Catalogue::new(&tree)?;
-        let network = TubeNetwork::from_vessel_tree(&tree)
-            .map_err(|source| NavError::Network {
-                anatomy: anatomy.clone(),
-                source,
-            })?
-            .with_mouth_search(mouth_search);
+        let network = TubeNetwork::from_vessel_tree(&tree).with_mouth_search(mouth_search);
         let bounds = ImageBounds::from_points(
             graph.nodes().iter().map(|n| carm.project(v3(&n.point_mm))),
             BOUNDS_MARGIN,
