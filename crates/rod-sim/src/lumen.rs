@@ -328,7 +328,7 @@ pub struct TubeBranch {
 /// capsules. Local search visits the hint's segment window, the parent around the take-off and
 /// children whose take-off lies in the window, then re-centres on the best segment a few times;
 /// if the node is still far outside, a global search (vessel-tree's BVH) takes over.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct TubeNetwork {
     branches: Vec<TubeBranch>,
     /// children[b] = (child branch, parent segment of its take-off), in branch order.
@@ -348,21 +348,6 @@ pub struct TubeNetwork {
     wall_classes: Vec<WallClass>,
     /// The validated anatomy of the same branches: its BVH answers the global search.
     tree: Arc<vessel_tree::VesselTree>,
-}
-
-/// Networks are equal when their branches, entry and search settings are (the tree is built
-/// from the same branches, so it is left out: `VesselTree` has no equality).
-impl PartialEq for TubeNetwork {
-    fn eq(&self, other: &Self) -> bool {
-        self.branches == other.branches
-            && self.children == other.children
-            && self.mouth == other.mouth
-            && self.mouth_search == other.mouth_search
-            && self.entry == other.entry
-            && self.is_leaf == other.is_leaf
-            && self.segments == other.segments
-            && self.wall_classes == other.wall_classes
-    }
 }
 
 /// Static data of one centerline segment: start, edge, squared length, unit tangent, end radii
@@ -1261,6 +1246,11 @@ mod tests {
     /// An "arch" along x (radius 5 mm) with two children rising side by side from it, 10 mm
     /// apart (radius 2 mm): between their mouths, above the arch, a ridge of tissue.
     fn two_mouths() -> TubeNetwork {
+        mouths_at(15.0, 25.0)
+    }
+
+    /// The arch of [`two_mouths`] with its children `a` and `b` rising at `xa` and `xb`.
+    fn mouths_at(xa: f64, xb: f64) -> TubeNetwork {
         let p = |x: f64, z: f64| V3::new(x, 0.0, z);
         let tube = |name: &str, parent: Option<&str>, points: Vec<V3>, r: f64| BranchSpec {
             name: name.into(),
@@ -1279,13 +1269,13 @@ mod tests {
                 tube(
                     "a",
                     Some("arch"),
-                    (0..=6).map(|k| p(15.0, 5.0 * k as f64)).collect(),
+                    (0..=6).map(|k| p(xa, 5.0 * k as f64)).collect(),
                     2.0,
                 ),
                 tube(
                     "b",
                     Some("arch"),
-                    (0..=6).map(|k| p(25.0, 5.0 * k as f64)).collect(),
+                    (0..=6).map(|k| p(xb, 5.0 * k as f64)).collect(),
                     2.0,
                 ),
             ],
@@ -1298,38 +1288,7 @@ mod tests {
     #[test]
     fn an_edge_between_two_mouths_is_tested_against_the_nominal_walls_not_the_yielded_ones() {
         // Two mouths 6 mm apart (radius 2 mm): a ridge of 2 mm tissue between their walls.
-        let p = |x: f64, z: f64| V3::new(x, 0.0, z);
-        let tube = |name: &str, parent: Option<&str>, points: Vec<V3>, r: f64| BranchSpec {
-            name: name.into(),
-            parent: parent.map(Into::into),
-            radii: vec![r; points.len()],
-            points,
-        };
-        let net = TubeNetwork::new(
-            vec![
-                tube(
-                    "arch",
-                    None,
-                    (0..=8).map(|k| p(5.0 * k as f64, 0.0)).collect(),
-                    5.0,
-                ),
-                tube(
-                    "a",
-                    Some("arch"),
-                    (0..=6).map(|k| p(17.0, 5.0 * k as f64)).collect(),
-                    2.0,
-                ),
-                tube(
-                    "b",
-                    Some("arch"),
-                    (0..=6).map(|k| p(23.0, 5.0 * k as f64)).collect(),
-                    2.0,
-                ),
-            ],
-            V3::ZERO,
-            V3::new(1.0, 0.0, 0.0),
-        )
-        .unwrap();
+        let net = mouths_at(17.0, 23.0);
         let arch = LumenHint {
             branch: 0,
             segment: 4,
