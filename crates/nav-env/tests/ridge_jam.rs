@@ -2,9 +2,7 @@
 //! generated anatomies at 1,000-step episodes, `assets/train/hm-marl-10-gen-long.toml`; the
 //! exported weights in `tests/fixtures/ridge-a2r/`) loops the wire through the left subclavian's
 //! and left common carotid's mouths on patient-04 (seed 2, compliant wall, drive slip). Before
-//! the tunnel guard's rule 5 took the common parent from the tree's topology and rules 4 and 5
-//! tested edges between sibling vessels against the nominal lumen (rod-sim README, "Tunnelled
-//! nodes"),
+//! rule 5 took the common parent from the tree's topology (rod-sim README, "Tunnelled nodes"),
 //! a re-gridded node kept the carotid's piece beside a subclavian node, the barrier held the
 //! pair across the ridge from step 1,356 on and the episode reported 480.6 N (edges stretched
 //! 4.7 x, every solve converged).

@@ -1003,21 +1003,17 @@ fn guard_change<L: Lumen + ?Sized>(
     neighbours: [Option<(V3, LumenHint)>; 2],
     joined: bool,
 ) -> LumenHit {
-    let inside = |a: (V3, LumenHint), w| path_inside(lumen, w, a, (x, hit.hint));
+    let inside = |a: (V3, LumenHint)| path_inside(lumen, wall, a, (x, hit.hint));
     // Only an edge between vessels that are neither one nor parent and child is tested: a
     // junction's chord cuts across the inner corner (up to ~1 mm for the 6 mm edges of the
-    // proximal grid) by the discretisation, not through a wall. Such an edge is tested against
-    // the nominal lumens, without the walls' yield: the tissue between two vessels (the ridge
-    // between two mouths) cannot give way to both at once, and with the yield an edge 2 mm
-    // outside both walls passed and the barrier then held the rod across the ridge (142.8 N,
-    // README "Tunnelled nodes").
+    // proximal grid) by the discretisation, not through a wall.
     let apart = |n: &&(V3, LumenHint)| !lumen.adjacent(n.1.branch, hit.hint.branch);
-    if inside((from, hint), wall)
+    if inside((from, hint))
         && neighbours
             .iter()
             .flatten()
             .filter(apart)
-            .all(|&n| inside(n, &crate::WallModel::RIGID))
+            .all(|&n| inside(n))
     {
         hit
     } else {
@@ -1036,13 +1032,14 @@ fn guard_change<L: Lumen + ?Sized>(
 /// without any query changing a vessel.
 pub(crate) fn regrid_hit<L: Lumen + ?Sized>(
     lumen: &L,
+    wall: &crate::WallModel,
     prev: (V3, LumenHint),
     (x, hit): (V3, LumenHit),
     around: &[LumenHint],
     joined: bool,
 ) -> LumenHit {
     if lumen.adjacent(prev.1.branch, hit.hint.branch)
-        || path_inside(lumen, &crate::WallModel::RIGID, prev, (x, hit.hint))
+        || path_inside(lumen, wall, prev, (x, hit.hint))
     {
         return hit;
     }
@@ -1246,11 +1243,6 @@ mod tests {
     /// An "arch" along x (radius 5 mm) with two children rising side by side from it, 10 mm
     /// apart (radius 2 mm): between their mouths, above the arch, a ridge of tissue.
     fn two_mouths() -> TubeNetwork {
-        mouths_at(15.0, 25.0)
-    }
-
-    /// The arch of [`two_mouths`] with its children `a` and `b` rising at `xa` and `xb`.
-    fn mouths_at(xa: f64, xb: f64) -> TubeNetwork {
         let p = |x: f64, z: f64| V3::new(x, 0.0, z);
         let tube = |name: &str, parent: Option<&str>, points: Vec<V3>, r: f64| BranchSpec {
             name: name.into(),
@@ -1269,13 +1261,13 @@ mod tests {
                 tube(
                     "a",
                     Some("arch"),
-                    (0..=6).map(|k| p(xa, 5.0 * k as f64)).collect(),
+                    (0..=6).map(|k| p(15.0, 5.0 * k as f64)).collect(),
                     2.0,
                 ),
                 tube(
                     "b",
                     Some("arch"),
-                    (0..=6).map(|k| p(xb, 5.0 * k as f64)).collect(),
+                    (0..=6).map(|k| p(25.0, 5.0 * k as f64)).collect(),
                     2.0,
                 ),
             ],
@@ -1283,45 +1275,6 @@ mod tests {
             V3::new(1.0, 0.0, 0.0),
         )
         .unwrap()
-    }
-
-    #[test]
-    fn an_edge_between_two_mouths_is_tested_against_the_nominal_walls_not_the_yielded_ones() {
-        // Two mouths 6 mm apart (radius 2 mm): a ridge of 2 mm tissue between their walls.
-        let net = mouths_at(17.0, 23.0);
-        let arch = LumenHint {
-            branch: 0,
-            segment: 4,
-        };
-        let (from, x) = (V3::new(22.5, 0.0, 3.0), V3::new(22.0, 0.0, 12.0));
-        let hit = net.query_local(x, arch, false);
-        let a = (
-            V3::new(18.0, 0.0, 12.0),
-            net.query_local(V3::new(18.0, 0.0, 12.0), arch, false).hint,
-        );
-        assert_eq!((hit.hint.branch, a.1.branch), (2, 1));
-        // The edge's midpoint lies 1 mm outside both walls: within the compliant walls' yield
-        // (0.3 x 2 mm) plus the 0.75 mm tolerance, beyond the tolerance of the nominal ones.
-        let arterial = crate::WallModel::arterial();
-        assert!(path_inside(&net, &arterial, a, (x, hit.hint)));
-        assert!(!path_inside(
-            &net,
-            &crate::WallModel::RIGID,
-            a,
-            (x, hit.hint)
-        ));
-        // So the node keeps the arch against either wall model (it entered b with the yield).
-        for wall in [arterial, crate::WallModel::RIGID] {
-            let got = guard_change(&net, &wall, (from, arch), (x, hit), [Some(a), None], false);
-            assert_eq!(got.hint.branch, 0);
-        }
-        // And a node re-gridded between them takes the arch.
-        assert_eq!(
-            regrid_hit(&net, a, (x, hit), &[a.1, hit.hint], false)
-                .hint
-                .branch,
-            0
-        );
     }
 
     #[test]
@@ -1382,6 +1335,7 @@ mod tests {
     #[test]
     fn a_regridded_node_across_the_ridge_takes_the_common_parent() {
         let net = two_mouths();
+        let wall = crate::WallModel::RIGID;
         let arch = LumenHint {
             branch: 0,
             segment: 4,
@@ -1393,19 +1347,26 @@ mod tests {
         // The old nodes around: one in a, the arch node that the new grid stepped over, one in
         // b. Only the arch is next to both a and b; its piece holds x better than a's would.
         let around = [a_hint, arch, hit.hint];
-        let got = regrid_hit(&net, (pa, a_hint), (x, hit), &around, false);
+        let got = regrid_hit(&net, &wall, (pa, a_hint), (x, hit), &around, false);
         assert_eq!(got.hint.branch, 0);
         assert!(got.clearance(x) > net.query_branch(x, a_hint, false).clearance(x));
         // No vessel next to both among them (a itself is not next to b): the common parent
         // all the same, found from b's take-off, not the query's piece across the ridge.
-        let got = regrid_hit(&net, (pa, a_hint), (x, hit), &[a_hint, hit.hint], false);
+        let got = regrid_hit(
+            &net,
+            &wall,
+            (pa, a_hint),
+            (x, hit),
+            &[a_hint, hit.hint],
+            false,
+        );
         assert_eq!(got.hint.branch, 0);
         assert_eq!(got, net.query_branch(x, net.parent_hint(2).unwrap(), false));
         assert_eq!(net.parent_hint(0), None);
         // An edge along the arch's roof is inside: b stays.
         let (low_a, low) = (V3::new(16.5, 0.0, 4.5), V3::new(23.5, 0.0, 4.5));
         let low_hit = net.query_local(low, arch, false);
-        let got = regrid_hit(&net, (low_a, a_hint), (low, low_hit), &around, false);
+        let got = regrid_hit(&net, &wall, (low_a, a_hint), (low, low_hit), &around, false);
         assert_eq!(got.hint, low_hit.hint);
     }
 

@@ -821,6 +821,7 @@ impl<L: Lumen> Simulator<L> {
                 let around = &old_h[j.saturating_sub(1)..(j + 2).min(old_h.len())];
                 regrid_hit(
                     &self.lumen,
+                    &self.devices.wall,
                     (w.x[i - 1], w.hints[i - 1]),
                     (w.x[i], hit),
                     around,

@@ -86,16 +86,13 @@ fn snapshot_restore_continue_equals_continue() {
 
 /// Golden value of the same 500 steps against the compliant arterial wall, whose solves run the
 /// `CompliantSolve` schedule (frozen walls, containment rounds, balls at the joints).
-/// Last change: an edge between two vessels neither one nor parent and child is tested against
-/// the nominal lumen, not the walls' yield (README, "Tunnelled nodes", rules 4 and 5; was
-/// 0xc059_3518_70c3_32b8; the rigid wall has no yield, so [`GOLDEN`] kept its value). Before
-/// that: rule 5's common parent found from the take-off, as for [`GOLDEN`] (was
+/// Last change: rule 5's common parent found from the take-off, as for [`GOLDEN`] (was
 /// 0x7f9e_a516_fad9_a5cb). Before that: the edge rules against tunnelled nodes (README,
 /// "Tunnelled nodes", rules 4 and 5; was 0x4da7_21bf_e07f_55c6). Before that: unconverged substeps split
 /// in two and solved again (`SimParams::split_depth` 2; was 0xbc1c_3255_78a5_11db; rules 1-3
 /// against tunnelled nodes left it and [`GOLDEN`] unchanged), and the schedule (was the rigid
 /// wall's lagged one).
-const GOLDEN_COMPLIANT: u64 = 0xf1f6_ec13_6f78_f0cf;
+const GOLDEN_COMPLIANT: u64 = 0xc059_3518_70c3_32b8;
 
 #[test]
 fn golden_hash_after_500_steps_with_the_compliant_wall() {
