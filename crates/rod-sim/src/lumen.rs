@@ -101,12 +101,6 @@ pub trait Lumen {
     fn adjacent(&self, _a: u32, _b: u32) -> bool {
         true
     }
-    /// A piece of the parent of vessel `branch` (the `branch` of a hint) near where `branch`
-    /// takes off, as a hint for [`Lumen::query_branch`]; `None` for a root and for lumens
-    /// without a topology (the default).
-    fn parent_hint(&self, _branch: u32) -> Option<LumenHint> {
-        None
-    }
     /// Where devices enter.
     fn entry(&self) -> Entry;
     /// The wall class of the piece a query's `hint` names (for its mechanics, see
@@ -131,9 +125,6 @@ impl<T: Lumen + ?Sized> Lumen for &T {
     }
     fn adjacent(&self, a: u32, b: u32) -> bool {
         (**self).adjacent(a, b)
-    }
-    fn parent_hint(&self, branch: u32) -> Option<LumenHint> {
-        (**self).parent_hint(branch)
     }
     fn entry(&self) -> Entry {
         (**self).entry()
@@ -941,14 +932,6 @@ impl Lumen for TubeNetwork {
         a == b || parent(a) == Some(b) || parent(b) == Some(a)
     }
 
-    fn parent_hint(&self, branch: u32) -> Option<LumenHint> {
-        let (parent, segment) = self.branches.get(branch as usize)?.parent?;
-        Some(LumenHint {
-            branch: parent,
-            segment,
-        })
-    }
-
     fn entry(&self) -> Entry {
         self.entry
     }
@@ -1055,21 +1038,6 @@ pub(crate) fn regrid_hit<L: Lumen + ?Sized>(
         .fold(None, |best: Option<LumenHit>, h| match best {
             Some(b) if b.clearance(x) >= h.clearance(x) => Some(b),
             _ => Some(h),
-        })
-        // No old node around lies in the common parent (the new grid stepped over the arch's
-        // last node between the two mouths): the parent itself, near the node. Keeping `hit`
-        // instead left two neighbours in the left subclavian and the left common carotid across
-        // the ridge, and the barrier held the rod stretched 4.7 x across it (480.6 N, patient-04,
-        // README "Tunnelled nodes").
-        .or_else(|| {
-            [hit.hint.branch, prev.1.branch]
-                .into_iter()
-                .filter_map(|b| lumen.parent_hint(b))
-                .find(|h| {
-                    lumen.adjacent(prev.1.branch, h.branch)
-                        && lumen.adjacent(hit.hint.branch, h.branch)
-                })
-                .map(|h| lumen.query_branch(x, h, joined))
         })
         .unwrap_or(hit)
 }
@@ -1350,8 +1318,8 @@ mod tests {
         let got = regrid_hit(&net, &wall, (pa, a_hint), (x, hit), &around, false);
         assert_eq!(got.hint.branch, 0);
         assert!(got.clearance(x) > net.query_branch(x, a_hint, false).clearance(x));
-        // No vessel next to both among them (a itself is not next to b): the common parent
-        // all the same, found from b's take-off, not the query's piece across the ridge.
+        // No vessel next to both among them (a itself is not next to b): the query's piece
+        // stays.
         let got = regrid_hit(
             &net,
             &wall,
@@ -1360,9 +1328,7 @@ mod tests {
             &[a_hint, hit.hint],
             false,
         );
-        assert_eq!(got.hint.branch, 0);
-        assert_eq!(got, net.query_branch(x, net.parent_hint(2).unwrap(), false));
-        assert_eq!(net.parent_hint(0), None);
+        assert_eq!(got.hint, hit.hint);
         // An edge along the arch's roof is inside: b stays.
         let (low_a, low) = (V3::new(16.5, 0.0, 4.5), V3::new(23.5, 0.0, 4.5));
         let low_hit = net.query_local(low, arch, false);

@@ -34,15 +34,13 @@ fn sim() -> Simulator<TubeNetwork> {
 
 /// Golden value of `SimState::bit_hash` after the 500 steps below (x86_64, Rust's std libm calls).
 /// Changing the physics changes it on purpose: update it in the same commit, saying why.
-/// Last change: a node re-gridded across the tissue between two sibling vessels takes their
-/// common parent even where no old node around it lay in the parent (README, "Tunnelled
-/// nodes", rule 5; was 0x4002_940b_972d_6805). Before that: no edge between two vessels that
-/// are neither one nor parent and child may cross the tissue between them, and a node
-/// re-gridded between two such vessels takes a vessel next to its neighbour's (rules 4 and 5;
-/// this scenario's Y has two sibling children; was 0xbadc_0a4d_43cc_4b6e). Before that: the stretch penalty's axial force
+/// Last change: no edge between two vessels that are neither one nor parent and child may cross
+/// the tissue between them, and a node re-gridded between two such vessels takes a vessel next
+/// to its neighbour's (README, "Tunnelled nodes", rules 4 and 5; this scenario's Y has two
+/// sibling children; was 0xbadc_0a4d_43cc_4b6e). Before that: the stretch penalty's axial force
 /// capped at 20 N (`SolverParams::axial_force_cap_n`; was 0xfca5_1fb7_a600_4db7). The drive slip
 /// and the compliant wall (rigid here) left it unchanged.
-const GOLDEN: u64 = 0xb19e_acf9_d2f0_abad;
+const GOLDEN: u64 = 0x4002_940b_972d_6805;
 
 #[test]
 fn golden_hash_after_500_steps() {
@@ -86,13 +84,12 @@ fn snapshot_restore_continue_equals_continue() {
 
 /// Golden value of the same 500 steps against the compliant arterial wall, whose solves run the
 /// `CompliantSolve` schedule (frozen walls, containment rounds, balls at the joints).
-/// Last change: rule 5's common parent found from the take-off, as for [`GOLDEN`] (was
-/// 0x7f9e_a516_fad9_a5cb). Before that: the edge rules against tunnelled nodes (README,
-/// "Tunnelled nodes", rules 4 and 5; was 0x4da7_21bf_e07f_55c6). Before that: unconverged substeps split
+/// Last change: the edge rules against tunnelled nodes, as for [`GOLDEN`] (README, "Tunnelled
+/// nodes", rules 4 and 5; was 0x4da7_21bf_e07f_55c6). Before that: unconverged substeps split
 /// in two and solved again (`SimParams::split_depth` 2; was 0xbc1c_3255_78a5_11db; rules 1-3
 /// against tunnelled nodes left it and [`GOLDEN`] unchanged), and the schedule (was the rigid
 /// wall's lagged one).
-const GOLDEN_COMPLIANT: u64 = 0xc059_3518_70c3_32b8;
+const GOLDEN_COMPLIANT: u64 = 0x7f9e_a516_fad9_a5cb;
 
 #[test]
 fn golden_hash_after_500_steps_with_the_compliant_wall() {
