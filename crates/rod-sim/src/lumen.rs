@@ -820,7 +820,13 @@ impl TubeNetwork {
 
 /// The closest segment of the polyline `points` to `p` and the distance to it (first on ties).
 fn nearest_segment(points: &[V3], p: V3) -> (usize, f64) {
-    let mut best = (0usize, f64::INFINITY);
+    let (s, _, d) = nearest_point(points, p);
+    (s, d)
+}
+
+/// [`nearest_segment`] with the parameter (0 to 1) of the closest point on that segment.
+fn nearest_point(points: &[V3], p: V3) -> (usize, f64, f64) {
+    let mut best = (0usize, 0.0, f64::INFINITY);
     for s in 0..points.len() - 1 {
         let a = points[s];
         let e = points[s + 1] - a;
@@ -831,8 +837,8 @@ fn nearest_segment(points: &[V3], p: V3) -> (usize, f64) {
             0.0
         };
         let d = (p - (a + e * t)).norm();
-        if d < best.1 {
-            best = (s, d);
+        if d < best.2 {
+            best = (s, t, d);
         }
     }
     best
@@ -840,20 +846,13 @@ fn nearest_segment(points: &[V3], p: V3) -> (usize, f64) {
 
 /// Arc length along the polyline `points` (from its first point) of the point nearest `p`.
 fn projected_arc(points: &[V3], p: V3) -> f64 {
-    let (s, _) = nearest_segment(points, p);
+    let (s, t, _) = nearest_point(points, p);
     let before: f64 = points
         .windows(2)
         .take(s)
         .map(|w| (w[1] - w[0]).norm())
         .sum();
-    let (a, e) = (points[s], points[s + 1] - points[s]);
-    let len2 = e.norm2();
-    let t = if len2 > 0.0 {
-        ((p - a).dot(e) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    before + t * len2.sqrt()
+    before + t * (points[s + 1] - points[s]).norm()
 }
 
 impl TubeNetwork {
